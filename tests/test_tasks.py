@@ -1,0 +1,165 @@
+"""Tasks against dm_control: rewards, state observations, dynamics, batching."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from dm_control import suite
+from dm_control.utils import rewards as dm_rewards
+
+import tasks
+from tasks.batched import BatchedEnv
+from tasks.rewards import tolerance
+
+N_STATES = 200
+
+
+def _dm_env(name: str, seed: int = 0):
+    cls = tasks._lookup(name)
+    return suite.load(cls.domain, name[len(cls.domain) + 1 :], task_kwargs={"random": seed})
+
+
+def _flat(obs: dict) -> np.ndarray:
+    return np.concatenate([np.ravel(np.asarray(v, np.float64)) for v in obs.values()])
+
+
+def _stack(states):
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *states)
+
+
+def test_unknown_task_lists_valid_names():
+    with pytest.raises(ValueError, match="cheetah_run"):
+        tasks.make("cheetah_sprint")
+
+
+def test_unknown_override_is_an_error():
+    with pytest.raises(ValueError, match="unknown option"):
+        tasks.make("cartpole_balance", colour="red")
+
+
+def test_registry_has_the_20_benchmark_tasks():
+    assert len(tasks.DMC_TASKS) == 20
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(bounds=(0, 1), margin=0.5, sigmoid=s, value_at_margin=0.1)
+        for s in ("gaussian", "hyperbolic", "long_tail", "reciprocal", "tanh_squared")
+    ]
+    + [
+        dict(bounds=(0, 1), margin=2.0, sigmoid=s, value_at_margin=0.0)
+        for s in ("cosine", "linear", "quadratic")
+    ]
+    + [dict(bounds=(10, float("inf")), margin=10, sigmoid="linear", value_at_margin=0)],
+)
+def test_tolerance_matches_dm_control(kwargs):
+    x = np.random.default_rng(0).uniform(-4, 14, size=500)
+    ours = np.asarray(tolerance(jnp.asarray(x), **kwargs))
+    theirs = dm_rewards.tolerance(x, **kwargs)
+    np.testing.assert_allclose(ours, theirs, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", tasks.DMC_TASKS)
+def test_reward_and_state_obs_match_dm_control(name):
+    task = tasks.make(name, obs_type="state")
+    env = _dm_env(name)
+    rng = np.random.default_rng(1)
+    spec = env.action_spec()
+    states, dm_rew, dm_obs = [], [], []
+    env.reset()
+    while len(states) < N_STATES:
+        ts = env.step(rng.uniform(spec.minimum, spec.maximum))
+        if ts.last():
+            env.reset()
+            continue
+        states.append(task.state_from_physics(env.physics))
+        dm_rew.append(ts.reward)
+        dm_obs.append(_flat(ts.observation))
+    batch = _stack(states)
+    ours_rew = np.asarray(jax.jit(jax.vmap(task.reward))(batch))
+    ours_obs = np.asarray(jax.jit(jax.vmap(task.state_observation))(batch.data, batch.info))
+    np.testing.assert_allclose(ours_rew, np.asarray(dm_rew), atol=1e-4)
+    np.testing.assert_allclose(ours_obs, np.stack(dm_obs), atol=1e-4, rtol=1e-4)
+
+
+@pytest.mark.parametrize("name", ["cartpole_swingup", "pendulum_swingup", "acrobot_swingup"])
+def test_dynamics_match_dm_control_for_100_agent_steps(name):
+    task = tasks.make(name, obs_type="state")
+    env = _dm_env(name, seed=3)
+    env.reset()
+    state = task.state_from_physics(env.physics)
+    rng = np.random.default_rng(2)
+    actions = rng.uniform(-1, 1, size=(100, task.action_size))
+    step = jax.jit(task.step)
+    worst = 0.0
+    for a in actions:
+        dm_reward = sum(env.step(a).reward for _ in range(task.action_repeat))
+        state = step(state, jnp.asarray(a, jnp.float32))
+        err = np.max(np.abs(np.asarray(state.data.qpos) - env.physics.data.qpos))
+        worst = max(worst, err)
+        np.testing.assert_allclose(float(state.reward), dm_reward, atol=1e-3)
+    assert worst < 1e-3, f"qpos diverged by {worst}"
+
+
+def test_wrong_action_shape_fails_at_trace_time():
+    task = tasks.make("cartpole_balance", obs_type="state")
+    state = task.reset(jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match=r"shape \(1,\)"):
+        jax.jit(task.step)(state, jnp.zeros(3))
+    env = BatchedEnv(task, 4)
+    with pytest.raises(ValueError, match=r"\(4, 1\)"):
+        env.step(env.reset(jax.random.PRNGKey(0)), jnp.zeros((4, 2)))
+
+
+@pytest.mark.parametrize("name", tasks.DMC_TASKS)
+def test_batched_reset_step_autoreset_deterministic(name):
+    """4 envs under jit + vmap: finite, episode boundaries and auto-reset, same key -> same run."""
+    task = tasks.make(name, obs_type="state", episode_length=2)
+    env = BatchedEnv(task, 4)
+
+    @jax.jit
+    def run(key):
+        state = env.reset(key)
+        acts = jax.random.uniform(key, (4, 4, task.action_size), minval=-1, maxval=1)
+
+        def body(s, a):
+            s = env.step(s, a)
+            return s, (s.obs, s.reward, s.done, s.first, s.step, s.metrics["episode_return"])
+
+        return state, jax.lax.scan(body, state, acts)[1]
+
+    s0, (obs, rew, done, first, step, ret) = run(jax.random.PRNGKey(0))
+    assert np.all(np.isfinite(np.asarray(obs))) and np.all(np.isfinite(np.asarray(rew)))
+    assert np.asarray(s0.first).all()
+    # steps 1, 2 (done), reset (first, step 0), 1
+    np.testing.assert_array_equal(np.asarray(step)[:, 0], [1, 2, 0, 1])
+    np.testing.assert_array_equal(np.asarray(done)[:, 0], [False, True, False, False])
+    np.testing.assert_array_equal(np.asarray(first)[:, 0], [False, False, True, False])
+    np.testing.assert_allclose(
+        np.asarray(ret)[1], np.asarray(rew)[0] + np.asarray(rew)[1], rtol=1e-5
+    )
+    np.testing.assert_array_equal(np.asarray(rew)[2], 0.0)
+    # a fresh episode starts from a different initial state than the first one (new key)
+    assert not np.allclose(np.asarray(obs)[2], np.asarray(s0.obs))
+    again = run(jax.random.PRNGKey(0))[1][0]
+    np.testing.assert_array_equal(np.asarray(again), np.asarray(obs))
+
+
+def test_nonfinite_state_is_reset_and_counted():
+    task = tasks.make("cartpole_balance", obs_type="state")
+    env = BatchedEnv(task, 2)
+    state = env.reset(jax.random.PRNGKey(0))
+    bad = state.data.qvel.at[0, 0].set(jnp.nan)
+    state = state.replace(data=state.data.replace(qvel=bad))
+    step = jax.jit(env.step)
+    state = step(state, jnp.zeros((2, 1)))
+    assert np.all(np.isfinite(np.asarray(state.obs)))
+    assert np.all(np.isfinite(np.asarray(state.data.qvel)))
+    np.testing.assert_array_equal(np.asarray(state.done), [True, False])
+    np.testing.assert_array_equal(np.asarray(state.metrics["nonfinite"]), [1.0, 0.0])
+    state = step(state, jnp.zeros((2, 1)))
+    np.testing.assert_array_equal(np.asarray(state.first), [True, False])
+    np.testing.assert_array_equal(np.asarray(state.metrics["nonfinite"]), [1.0, 0.0])
