@@ -1,0 +1,184 @@
+"""GMM-MPPI (paper Sec. IV-A, Alg. 1): M Gaussian modes over H-step action sequences.
+
+`plan` is a pure function of a score function `score_fn(actions [N, H, A]) -> scores [N]`, so it runs
+on analytic objectives as well as on the world model (`make_world_model_score`). It plans for ONE
+env; `jax.vmap` it over envs (the score call is then one batched call over envs x modes x samples).
+
+Per iteration: K samples per mode; G* = best score over all M*K samples; within-mode weights
+w_m^k = softmax_k((1/τ) G_m^k / (G* + δ)) over each mode's top `elites` samples (the reference
+code's elites; `elites=0` uses all K as the paper's equation does); per-mode weighted mean and std (+ε), clamped to
+[min_std, max_std]. After L iterations the modes' means are scored and the first action of the
+best one is executed.
+
+Guard for G* <= 0 (dividing by a non-positive G* + δ would flip or blow up the ordering): weights use
+(1/τ) (G - G*) / (|G*| + δ). Softmax is invariant to the constant G*/(|G*| + δ), so for G* > 0 this
+is exactly the paper's formula; for G* <= 0 the denominator stays positive and the best sample
+keeps the largest weight.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerConfig:
+    horizon: int = 16  # H
+    modes: int = 10  # M (1 = plain MPPI, the no-GMM ablation)
+    samples: int = 64  # K per mode
+    iterations: int = 6  # L
+    temperature: float = 0.5  # τ
+    delta: float = 1e-6  # δ
+    eps: float = 1e-6  # ε added to each mode's variance
+    min_std: float = 0.1
+    max_std: float = 1.0
+    policy_samples_min: int = 0  # actor-sampled candidates in the first mode ...
+    policy_samples_max: int = 0  # ... up to this many in the last (spread linearly, ref. 6..58)
+    select: str = "mean"  # "mean": first action of the best mode's mean (paper); "gumbel": ref code
+    elites: int = 8  # weights use each mode's top-`elites` samples (reference code); 0 = all K (paper)
+    top_k: int = 8  # how many best samples PlanResult keeps for the viewer
+
+    def __post_init__(self):
+        for name in ("horizon", "modes", "samples", "iterations"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"planner {name} must be >= 1, got {getattr(self, name)}")
+        if self.temperature <= 0:
+            raise ValueError("planner temperature must be > 0")
+        if not 0 < self.min_std <= self.max_std:
+            raise ValueError("need 0 < min_std <= max_std")
+        if self.select not in ("mean", "gumbel"):
+            raise ValueError(f"select must be 'mean' or 'gumbel', got {self.select!r}")
+        if self.policy_samples_max > self.samples or self.policy_samples_min > self.policy_samples_max:
+            raise ValueError("need policy_samples_min <= policy_samples_max <= samples")
+
+    @property
+    def alphas(self) -> jax.Array:
+        """Policy-random mixing α_m, evenly spaced in (0, 1), distinct per mode."""
+        return (jnp.arange(self.modes) + 0.5) / self.modes
+
+
+@struct.dataclass
+class PlannerState:
+    """Warm start carried across env steps: per-mode means [M, H, A] (already shifted)."""
+
+    mean: jax.Array
+    initialised: jax.Array  # bool []
+
+    @classmethod
+    def create(cls, cfg: PlannerConfig, action_size: int) -> PlannerState:
+        return cls(jnp.zeros((cfg.modes, cfg.horizon, action_size)), jnp.bool_(False))
+
+
+@struct.dataclass
+class PlanResult:
+    action: jax.Array  # [A] executed action
+    mean: jax.Array  # [M, H, A] per-mode means after the last iteration
+    std: jax.Array  # [M, H, A]
+    mode_scores: jax.Array  # [M] score of each mode's final mean sequence
+    best_mode: jax.Array  # int32 []
+    top_samples: jax.Array  # [top_k, H, A] best samples of the last iteration
+    top_scores: jax.Array  # [top_k]
+
+
+def shift(mean: jax.Array) -> jax.Array:
+    """Receding horizon: drop the first step, repeat the last: [M, H, A] -> [M, H, A]."""
+    return jnp.concatenate([mean[:, 1:], mean[:, -1:]], axis=1)
+
+
+def next_state(result: PlanResult) -> PlannerState:
+    return PlannerState(shift(result.mean), jnp.bool_(True))
+
+
+def mode_weights(scores: jax.Array, temperature: float, delta: float) -> jax.Array:
+    """scores [M, K] -> within-mode weights [M, K] relative to the global best (guarded)."""
+    g_star = jnp.max(scores)
+    z = (scores - g_star) / (jnp.abs(g_star) + delta) / temperature
+    return jax.nn.softmax(z, axis=-1)
+
+
+def _elite_scores(scores: jax.Array, elites: int) -> jax.Array:
+    """Keeps each mode's top-`elites` scores [M, K], the rest -inf (zero weight); 0 keeps all."""
+    if elites <= 0 or elites >= scores.shape[1]:
+        return scores
+    kth = jax.lax.top_k(scores, elites)[0][:, -1:]
+    return jnp.where(scores >= kth, scores, -jnp.inf)
+
+
+def _policy_mask(cfg: PlannerConfig) -> jax.Array:
+    """[M, K] True where sample k of mode m is an actor sample."""
+    if cfg.policy_samples_max == 0:
+        return jnp.zeros((cfg.modes, cfg.samples), bool)
+    if cfg.modes == 1:
+        counts = jnp.array([cfg.policy_samples_max])
+    else:
+        counts = jnp.round(jnp.linspace(cfg.policy_samples_min, cfg.policy_samples_max, cfg.modes)).astype(jnp.int32)
+    return jnp.arange(cfg.samples)[None, :] < counts[:, None]
+
+
+def plan(
+    score_fn: Callable[[jax.Array], jax.Array],
+    state: PlannerState,
+    prior_actions: jax.Array,
+    key: jax.Array,
+    cfg: PlannerConfig,
+    policy_samples: jax.Array | None = None,
+    explore_std: float = 0.0,
+) -> PlanResult:
+    """One GMM-MPPI call for one env.
+
+    prior_actions [H, A]: the actor prior's action sequence a^π (e.g. its mean along an imagined
+    rollout). policy_samples [M, K, H, A] (optional): actor-sampled candidates used where
+    `_policy_mask` is set. explore_std: training-time Gaussian noise on the executed action.
+    """
+    m, k, h = cfg.modes, cfg.samples, cfg.horizon
+    a_dim = prior_actions.shape[-1]
+    k_init, k_loop, k_sel, k_noise = jax.random.split(key, 4)
+    rand = jax.random.uniform(k_init, (m, h, a_dim), minval=-1.0, maxval=1.0)
+    # The random part is each mode's own warm-started mean once one exists (modes keep identity).
+    base = jnp.where(state.initialised, state.mean, rand)
+    alpha = cfg.alphas[:, None, None]
+    mean = alpha * prior_actions[None] + (1 - alpha) * base
+    std = jnp.full((m, h, a_dim), cfg.max_std)
+    pmask = _policy_mask(cfg)
+
+    def iteration(carry, key_l):
+        mean, std, _, _ = carry
+        eps = jax.random.normal(key_l, (m, k, h, a_dim))
+        samples = jnp.clip(mean[:, None] + std[:, None] * eps, -1.0, 1.0)
+        if policy_samples is not None:
+            samples = jnp.where(pmask[:, :, None, None], policy_samples, samples)
+        scores = score_fn(samples.reshape(m * k, h, a_dim)).reshape(m, k)
+        scores = jnp.where(jnp.isfinite(scores), scores, -jnp.inf)
+        w = mode_weights(_elite_scores(scores, cfg.elites), cfg.temperature, cfg.delta)
+        new_mean = jnp.einsum("mk,mkha->mha", w, samples)
+        var = jnp.einsum("mk,mkha->mha", w, (samples - new_mean[:, None]) ** 2) + cfg.eps
+        new_std = jnp.clip(jnp.sqrt(var), cfg.min_std, cfg.max_std)
+        return (new_mean, new_std, samples, scores), None
+
+    init = (mean, std, jnp.zeros((m, k, h, a_dim)), jnp.zeros((m, k)))
+    (mean, std, samples, scores), _ = jax.lax.scan(iteration, init, jax.random.split(k_loop, cfg.iterations))
+    # Modes are ranked by the score of their own mean sequence (the sequence whose first action is
+    # executed); a mode whose elites straddle two optima then cannot win with a lucky sample.
+    mode_scores = score_fn(mean)
+    mode_scores = jnp.where(jnp.isfinite(mode_scores), mode_scores, -jnp.inf)
+    best_mode = jnp.argmax(mode_scores).astype(jnp.int32)
+    if cfg.select == "mean":
+        action = mean[best_mode, 0]
+    else:
+        # Reference code: sample among the best mode's elites, Gumbel-max over tempered scores.
+        top_s, top_i = jax.lax.top_k(scores[best_mode], min(cfg.elites or k, k))
+        z = (top_s - top_s[0]) / (jnp.abs(top_s[0]) + cfg.delta) / cfg.temperature
+        pick = jnp.argmax(z + jax.random.gumbel(k_sel, z.shape))
+        action = samples[best_mode, top_i[pick], 0]
+    if explore_std > 0:
+        action = action + explore_std * jax.random.normal(k_noise, action.shape)
+    action = jnp.clip(action, -1.0, 1.0)
+    flat_scores = scores.reshape(-1)
+    top_scores, top_idx = jax.lax.top_k(flat_scores, min(cfg.top_k, m * k))
+    top_samples = samples.reshape(m * k, h, a_dim)[top_idx]
+    return PlanResult(action, mean, std, mode_scores, best_mode, top_samples, top_scores)

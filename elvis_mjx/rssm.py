@@ -1,0 +1,241 @@
+"""The RSSM world model (DreamerV3-style) as pure functions of parameters.
+
+Belief s_t = (h_t, z_t): h_t a LayerNorm-GRU memory [D], z_t S categorical variables of C classes
+(one-hot, straight-through gradients, 1% uniform mix). Time loops are `lax.scan`s *outside* the
+flax module (`observe`, `imagine`), so every function here is a plain jittable function of params.
+
+Shapes: B batch, T time, D deter, S x C stoch, E embed, A action, F = D + S*C features.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import linen as nn
+from flax import struct
+
+from elvis_mjx.networks import MLP, Decoder, Encoder, LayerNormGRU, TwoHot
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldModelConfig:
+    """Sizes and loss weights of the world model (DreamerV3 'S'-like defaults)."""
+
+    action_size: int = 1
+    image_size: int = 64
+    deter: int = 512  # GRU memory size D
+    stoch: int = 32  # number of categorical latents S
+    classes: int = 32  # classes per latent C
+    hidden: int = 512  # MLP width
+    depth: int = 32  # CNN channels of the first layer
+    unimix: float = 0.01  # uniform mixture in the latent categoricals
+    num_bins: int = 255  # two-hot bins (symlog space) for reward and values
+    bin_limit: float = 20.0  # bins span [-bin_limit, bin_limit] in symlog space
+    kl_free: float = 1.0  # free nats per time step (summed over latents)
+    dyn_scale: float = 0.5  # KL(sg(post) || prior)
+    rep_scale: float = 0.1  # KL(post || sg(prior))
+    dtype: str = "float32"  # compute dtype: "float32" or "bfloat16" (params stay float32)
+
+    @property
+    def feat_size(self) -> int:
+        return self.deter + self.stoch * self.classes
+
+    @property
+    def jnp_dtype(self):
+        return {"float32": jnp.float32, "bfloat16": jnp.bfloat16}[self.dtype]
+
+
+@struct.dataclass
+class Belief:
+    """deter [..., D], stoch [..., S, C] (one-hot sample), logits [..., S, C] (of its dist)."""
+
+    deter: jax.Array
+    stoch: jax.Array
+    logits: jax.Array
+
+
+def initial_belief(cfg: WorldModelConfig, batch_shape=()) -> Belief:
+    z = jnp.zeros(tuple(batch_shape) + (cfg.stoch, cfg.classes), jnp.float32)
+    return Belief(jnp.zeros(tuple(batch_shape) + (cfg.deter,), jnp.float32), z, z)
+
+
+def features(b: Belief) -> jax.Array:
+    """[..., F] = concat(h, flat z)."""
+    return jnp.concatenate([b.deter, b.stoch.reshape(b.stoch.shape[:-2] + (-1,))], -1)
+
+
+def _mix(cfg: WorldModelConfig, logits):
+    probs = jax.nn.softmax(logits.astype(jnp.float32), -1)
+    probs = (1 - cfg.unimix) * probs + cfg.unimix / cfg.classes
+    return probs
+
+
+def sample_stoch(cfg: WorldModelConfig, logits, key, mode: bool = False):
+    """One-hot sample with straight-through gradients from the unimix categorical."""
+    probs = _mix(cfg, logits)
+    if mode:
+        idx = jnp.argmax(probs, -1)
+    else:
+        idx = jax.random.categorical(key, jnp.log(probs), -1)
+    onehot = jax.nn.one_hot(idx, cfg.classes, dtype=jnp.float32)
+    return onehot + probs - jax.lax.stop_gradient(probs)
+
+
+def kl_categorical(cfg: WorldModelConfig, lhs_logits, rhs_logits):
+    """KL(lhs || rhs) summed over latents and classes: [...]."""
+    p = _mix(cfg, lhs_logits)
+    q = _mix(cfg, rhs_logits)
+    return jnp.sum(p * (jnp.log(p) - jnp.log(q)), axis=(-2, -1))
+
+
+class WorldModel(nn.Module):
+    cfg: WorldModelConfig
+
+    def setup(self):
+        c, dt = self.cfg, self.cfg.jnp_dtype
+        self.encoder = Encoder(c.depth, dt)
+        self.decoder = Decoder(c.depth, c.image_size, dt)
+        self.img_in = MLP(c.hidden, 1, dtype=dt)
+        self.gru = LayerNormGRU(c.deter, dt)
+        self.prior_net = MLP(c.hidden, 1, c.stoch * c.classes, dtype=dt)
+        self.post_net = MLP(c.hidden, 1, c.stoch * c.classes, dtype=dt)
+        self.reward_net = MLP(c.hidden, 1, c.num_bins, dtype=dt, out_scale=0.0)
+        self.cont_net = MLP(c.hidden, 1, 1, dtype=dt)
+
+    def embed(self, obs):
+        return self.encoder(obs)
+
+    def img_step(self, belief: Belief, action, key, mode: bool = False) -> Belief:
+        c = self.cfg
+        stoch = belief.stoch.reshape(belief.stoch.shape[:-2] + (-1,))
+        x = self.img_in(jnp.concatenate([stoch, action.astype(jnp.float32)], -1))
+        h = self.gru(x, belief.deter)
+        logits = self.prior_net(h).reshape(h.shape[:-1] + (c.stoch, c.classes))
+        return Belief(h, sample_stoch(c, logits, key, mode), logits)
+
+    def obs_step(self, belief: Belief, action, embed, key) -> tuple[Belief, Belief]:
+        """(posterior, prior) after `action` with the observation embedding `embed`."""
+        c = self.cfg
+        k_prior, k_post = jax.random.split(key)
+        prior = self.img_step(belief, action, k_prior)
+        logits = self.post_net(jnp.concatenate([prior.deter, embed], -1))
+        logits = logits.reshape(prior.deter.shape[:-1] + (c.stoch, c.classes))
+        return Belief(prior.deter, sample_stoch(c, logits, k_post), logits), prior
+
+    def decode(self, feat):
+        return self.decoder(feat)
+
+    def reward_logits(self, feat):
+        return self.reward_net(feat)
+
+    def cont_logit(self, feat):
+        return self.cont_net(feat)[..., 0]
+
+    def init_all(self, obs, action, key):
+        """Touches every submodule once (for `init`)."""
+        b = initial_belief(self.cfg, obs.shape[:-3])
+        post, _ = self.obs_step(b, action, self.embed(obs), key)
+        f = features(post)
+        return self.decode(f), self.reward_logits(f), self.cont_logit(f)
+
+
+def init_world_model(cfg: WorldModelConfig, key):
+    model = WorldModel(cfg)
+    obs = jnp.zeros((1, cfg.image_size, cfg.image_size, 3), jnp.uint8)
+    act = jnp.zeros((1, cfg.action_size))
+    params = model.init(key, obs, act, key, method=WorldModel.init_all)
+    return model, params
+
+
+def observe(model: WorldModel, params, embeds, actions, is_first, belief0: Belief, key):
+    """Posterior filtering over a sequence (time-major).
+
+    embeds [T, B, E]; actions [T, B, A] where actions[t] is the action taken *before* obs t;
+    is_first [T, B] resets belief and action to zero at episode starts.
+    Returns (posteriors Belief [T, B], priors Belief [T, B]).
+    """
+    cfg = model.cfg
+
+    def step(belief, x):
+        emb, act, first, k = x
+        keep = (~first)[..., None]
+        belief = jax.tree.map(
+            lambda v, z: jnp.where(keep.reshape(keep.shape + (1,) * (v.ndim - keep.ndim)), v, z),
+            belief,
+            initial_belief(cfg, first.shape),
+        )
+        act = jnp.where(keep, act, 0.0)
+        post, prior = model.apply(params, belief, act, emb, k, method=WorldModel.obs_step)
+        return post, (post, prior)
+
+    keys = jax.random.split(key, embeds.shape[0])
+    _, (posts, priors) = jax.lax.scan(step, belief0, (embeds, actions, is_first, keys))
+    return posts, priors
+
+
+def imagine_actions(model: WorldModel, params, belief0: Belief, actions, key, mode=False):
+    """Prior rollout along given actions [H, N, A] from belief0 [N]; returns Belief [H+1, N]."""
+
+    def step(b, x):
+        a, k = x
+        nb = model.apply(params, b, a, k, mode, method=WorldModel.img_step)
+        return nb, nb
+
+    keys = jax.random.split(key, actions.shape[0])
+    _, traj = jax.lax.scan(step, belief0, (actions, keys))
+    return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b], 0), belief0, traj)
+
+
+def world_model_loss(model: WorldModel, params, batch, key):
+    """ELBO terms on a batch of sequences (batch-major in, time-major inside).
+
+    batch: obs uint8 [B, T, H, W, 3], action [B, T, A] (action taken before obs t),
+    reward [B, T] (received on arriving at obs t), cont [B, T] (1 - terminal), is_first [B, T].
+    Returns (scalar loss, (metrics dict, posteriors Belief [T, B])).
+    """
+    cfg = model.cfg
+    two_hot = TwoHot(cfg.num_bins, cfg.bin_limit)
+    tm = lambda x: jnp.swapaxes(x, 0, 1)
+    obs = tm(batch["obs"])
+    embeds = model.apply(params, obs, method=WorldModel.embed)
+    (b,) = obs.shape[1:2]
+    posts, priors = observe(
+        model,
+        params,
+        embeds,
+        tm(batch["action"]),
+        tm(batch["is_first"]),
+        initial_belief(cfg, (b,)),
+        key,
+    )
+    feat = features(posts)
+    recon = model.apply(params, feat, method=WorldModel.decode)
+    target = obs.astype(jnp.float32) / 255.0 - 0.5
+    recon_loss = jnp.sum((recon - target) ** 2, axis=(-3, -2, -1))
+    reward_loss = two_hot.loss(
+        model.apply(params, feat, method=WorldModel.reward_logits), tm(batch["reward"])
+    )
+    cont_logit = model.apply(params, feat, method=WorldModel.cont_logit)
+    cont = tm(batch["cont"])
+    cont_loss = optax.sigmoid_binary_cross_entropy(cont_logit, cont)
+    sg = jax.lax.stop_gradient
+    kl_dyn = kl_categorical(cfg, sg(posts.logits), priors.logits)
+    kl_rep = kl_categorical(cfg, posts.logits, sg(priors.logits))
+    # Free bits: below the floor a KL term is constant, so it passes no gradient.
+    dyn_loss = jnp.maximum(kl_dyn, cfg.kl_free)
+    rep_loss = jnp.maximum(kl_rep, cfg.kl_free)
+    loss = (
+        recon_loss + reward_loss + cont_loss + cfg.dyn_scale * dyn_loss + cfg.rep_scale * rep_loss
+    )
+    metrics = {
+        "loss/image": recon_loss.mean(),
+        "loss/reward": reward_loss.mean(),
+        "loss/cont": cont_loss.mean(),
+        "loss/kl_dyn": kl_dyn.mean(),
+        "loss/kl_rep": kl_rep.mean(),
+        "loss/world_model": loss.mean(),
+    }
+    return loss.mean(), (metrics, posts)

@@ -1,0 +1,111 @@
+"""GMM-MPPI on analytic objectives (no world model)."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from elvis_mjx.planner import PlannerConfig, PlannerState, mode_weights, next_state, plan, shift
+
+
+def bowl(target):
+    return lambda a: -jnp.sum((a - target) ** 2, axis=(-2, -1))
+
+
+def bump(x):
+    return jnp.exp(-((x - 0.6) ** 2) / 0.125) + jnp.exp(-((x + 0.6) ** 2) / 0.125)
+
+
+def bimodal(a):
+    """Two separated optima (a_t = +-0.6, score ~1) with a valley (score 0.11) at 0 between them."""
+    return jnp.mean(bump(a[..., 0]), axis=-1)
+
+
+def _run(score, cfg, key, steps=1, action_size=1):
+    state = PlannerState.create(cfg, action_size)
+    prior = jnp.zeros((cfg.horizon, action_size))
+    res = None
+    for k in jax.random.split(key, steps):
+        res = plan(score, state, prior, k, cfg)
+        state = next_state(res)
+    return res
+
+
+def test_quadratic_bowl_is_solved():
+    target = jnp.array([[0.3, -0.5], [0.1, 0.2], [-0.4, 0.6], [0.0, 0.25]])
+    cfg = PlannerConfig(horizon=4, modes=4, samples=256, iterations=30, min_std=1e-3)
+    res = jax.jit(lambda k: _run(bowl(target), cfg, k, action_size=2))(jax.random.PRNGKey(0))
+    err = np.abs(np.asarray(res.mean[res.best_mode]) - np.asarray(target)).max()
+    assert err < 1e-2, err
+    np.testing.assert_allclose(np.asarray(res.action), np.asarray(target[0]), atol=1e-2)
+
+
+def test_bimodal_gmm_finds_an_optimum_where_unimodal_averages():
+    def success_rate(modes):
+        cfg = PlannerConfig(horizon=3, modes=modes, samples=64, iterations=6, temperature=0.5)
+        run = jax.jit(jax.vmap(lambda k: plan(bimodal, PlannerState.create(cfg, 1), jnp.zeros((3, 1)), k, cfg).action))
+        actions = run(jax.random.split(jax.random.PRNGKey(42), 100))
+        return float(jnp.mean(bump(actions[:, 0]) >= 0.95))
+
+    # The paper's planner size (M=10, K=64, L=6) on a 3-step horizon, 100 seeds.
+    gmm = success_rate(10)
+    small = success_rate(4)
+    single = success_rate(1)
+    print(f"bimodal success over 100 seeds: M=10 {gmm:.2f}, M=4 {small:.2f}, M=1 {single:.2f}")
+    assert gmm >= 0.95
+    assert single < gmm
+
+
+def test_all_negative_scores_keep_the_best_sample_heaviest():
+    scores = -jnp.array([[5.0, 1.0, 3.0], [2.0, 9.0, 4.0]])
+    w = np.asarray(mode_weights(scores, 0.5, 1e-6))
+    assert w[0].argmax() == 1 and w[1].argmax() == 0
+    np.testing.assert_allclose(w.sum(1), 1.0, rtol=1e-6)
+    # the unguarded formula would flip the ordering when G* < 0:
+    naive = jax.nn.softmax(scores / (jnp.max(scores) + 1e-6) / 0.5, -1)
+    assert np.asarray(naive)[0].argmax() != 1
+    # and with negative scores the planner still descends a shifted bowl
+    target = jnp.full((3, 1), 0.4)
+    cfg = PlannerConfig(horizon=3, modes=2, samples=128, iterations=20, min_std=1e-3)
+    res = _run(lambda a: bowl(target)(a) - 1.0, cfg, jax.random.PRNGKey(1))
+    np.testing.assert_allclose(np.asarray(res.action), [0.4], atol=2e-2)
+
+
+def test_warm_start_shifts_means_by_one_step():
+    mean = jnp.arange(2 * 4 * 1, dtype=jnp.float32).reshape(2, 4, 1)
+    out = np.asarray(shift(mean))
+    np.testing.assert_array_equal(out[:, :-1], np.asarray(mean)[:, 1:])
+    np.testing.assert_array_equal(out[:, -1], np.asarray(mean)[:, -1])
+    cfg = PlannerConfig(horizon=4, modes=2, samples=16, iterations=2)
+    res = plan(bimodal, PlannerState.create(cfg, 1), jnp.zeros((4, 1)), jax.random.PRNGKey(0), cfg)
+    st = next_state(res)
+    np.testing.assert_array_equal(np.asarray(st.mean[:, :-1]), np.asarray(res.mean[:, 1:]))
+    assert bool(st.initialised)
+
+
+def test_same_key_same_result_and_vmap_over_envs_matches_loop():
+    cfg = PlannerConfig(horizon=5, modes=3, samples=16, iterations=3, policy_samples_min=2, policy_samples_max=6)
+    targets = jnp.linspace(-0.5, 0.5, 4)[:, None, None] * jnp.ones((4, 5, 2))
+    pol = jnp.zeros((3, 16, 5, 2))
+
+    def one(target, key):
+        return plan(bowl(target), PlannerState.create(cfg, 2), jnp.zeros((5, 2)), key, cfg, policy_samples=pol)
+
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    batched = jax.jit(jax.vmap(one))(targets, keys)
+    again = jax.jit(jax.vmap(one))(targets, keys)
+    np.testing.assert_array_equal(np.asarray(batched.action), np.asarray(again.action))
+    for i in range(4):
+        single = jax.jit(functools.partial(one))(targets[i], keys[i])
+        np.testing.assert_allclose(np.asarray(single.action), np.asarray(batched.action[i]), atol=1e-5)
+    assert batched.mean.shape == (4, 3, 5, 2) and batched.mode_scores.shape == (4, 3)
+    assert batched.top_samples.shape == (4, 8, 5, 2)
+
+
+def test_gumbel_selection_returns_an_elite_first_action():
+    cfg = PlannerConfig(horizon=2, modes=2, samples=32, iterations=4, select="gumbel", elites=4)
+    res = plan(bimodal, PlannerState.create(cfg, 1), jnp.zeros((2, 1)), jax.random.PRNGKey(5), cfg)
+    assert float(bump(res.action[0])) > 0.5
