@@ -48,9 +48,7 @@ class ActorCriticConfig:
         if self.lambda_mode not in ("ucb", "fixed"):
             raise ValueError(f"lambda_mode must be 'ucb' or 'fixed', got {self.lambda_mode!r}")
         if self.lambda_schedule not in ("linear", "sigmoid"):
-            raise ValueError(
-                f"lambda_schedule must be 'linear' or 'sigmoid', got {self.lambda_schedule!r}"
-            )
+            raise ValueError(f"lambda_schedule must be 'linear' or 'sigmoid', got {self.lambda_schedule!r}")
         if self.critics < 1:
             raise ValueError("critics must be >= 1")
 
@@ -129,9 +127,7 @@ def make_nets(wm_cfg: WorldModelConfig, ac_cfg: ActorCriticConfig) -> Nets:
     dt = wm_cfg.jnp_dtype
     return Nets(
         wm=WorldModel(wm_cfg),
-        actor=Actor(
-            wm_cfg.action_size, ac_cfg.hidden, ac_cfg.layers, ac_cfg.min_std, ac_cfg.max_std, dt
-        ),
+        actor=Actor(wm_cfg.action_size, ac_cfg.hidden, ac_cfg.layers, ac_cfg.min_std, ac_cfg.max_std, dt),
         critics=Critics(ac_cfg.critics, ac_cfg.hidden, ac_cfg.layers, wm_cfg.num_bins, dt),
         two_hot=TwoHot(wm_cfg.num_bins, wm_cfg.bin_limit),
         wm_cfg=wm_cfg,
@@ -177,9 +173,7 @@ def imagined_return(nets: Nets, params, feats, norms: ACNorms, update_norm: bool
     g_next = c.discount * jnp.concatenate([last(cont)[..., 1:], jnp.ones_like(mu[..., :1])], -1)
     ret = R.lambda_return(r_next, mu, lambdas, g_next)
     # Weight of each imagined state: probability that the episode is still running.
-    weight = jnp.cumprod(
-        jnp.concatenate([jnp.ones_like(mu[..., :1]), g_next[..., :-1] / c.discount], -1), -1
-    )
+    weight = jnp.cumprod(jnp.concatenate([jnp.ones_like(mu[..., :1]), g_next[..., :-1] / c.discount], -1), -1)
     first = lambda x: jnp.moveaxis(x, -1, 0)
     return (
         first(ret)[:-1],

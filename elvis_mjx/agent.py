@@ -56,14 +56,10 @@ def _tree_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
-def make_agent(
-    wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig, opt_cfg: OptimConfig
-) -> Agent:
+def make_agent(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig, opt_cfg: OptimConfig) -> Agent:
     nets = AC.make_nets(wm_cfg, ac_cfg)
     optims = {
-        "wm": optax.chain(
-            optax.clip_by_global_norm(opt_cfg.wm_clip), optax.adam(opt_cfg.wm_lr, eps=opt_cfg.eps)
-        ),
+        "wm": optax.chain(optax.clip_by_global_norm(opt_cfg.wm_clip), optax.adam(opt_cfg.wm_lr, eps=opt_cfg.eps)),
         "actor": optax.chain(
             optax.clip_by_global_norm(opt_cfg.ac_clip),
             optax.adam(opt_cfg.actor_lr, eps=opt_cfg.eps),
@@ -84,7 +80,7 @@ def make_agent(
             "wm": wm_params,
             "actor": actor_params,
             "critic": critic_params,
-            "slow_critic": critic_params,
+            "slow_critic": jax.tree.map(jnp.copy, critic_params),  # own buffers (donation)
         }
         opt = {k: optims[k].init(params[k]) for k in optims}
         return AgentState(params, opt, AC.ACNorms.create(), jnp.int32(0), jnp.int32(0))

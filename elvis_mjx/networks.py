@@ -37,10 +37,7 @@ class TwoHot:
         lo, hi = self.bins[idx], self.bins[idx + 1]
         w_hi = jnp.clip((y - lo) / (hi - lo), 0.0, 1.0)
         n = len(self.bins)
-        return (
-            jax.nn.one_hot(idx, n) * (1 - w_hi)[..., None]
-            + jax.nn.one_hot(idx + 1, n) * w_hi[..., None]
-        )
+        return jax.nn.one_hot(idx, n) * (1 - w_hi)[..., None] + jax.nn.one_hot(idx + 1, n) * w_hi[..., None]
 
     def loss(self, logits, x):
         """Cross-entropy of logits [..., bins] against two-hot(x) [...]."""

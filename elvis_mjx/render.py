@@ -238,11 +238,7 @@ class Renderer:
             if matid < 0:
                 return -1, (1.0, 1.0), False
             texids = np.atleast_1d(m.mat_texid[matid])
-            tex = (
-                int(texids[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)])
-                if texids.size > 1
-                else int(texids[0])
-            )
+            tex = int(texids[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)]) if texids.size > 1 else int(texids[0])
             if tex < 0 or m.tex_type[tex] != mujoco.mjtTexture.mjTEXTURE_2D:
                 return -1, (1.0, 1.0), False
             if tex not in tex_cache:
@@ -409,9 +405,7 @@ class Renderer:
                 ldir = to_l / jnp.maximum(dist, 1e-9)
                 cos_spot = jnp.sum(-ldir * lxdir, -1)
                 cutoff = np.cos(np.deg2rad(float(m.light_cutoff[li])))
-                att = jnp.where(
-                    cos_spot >= cutoff, jnp.maximum(cos_spot, 0) ** float(m.light_exponent[li]), 0.0
-                )
+                att = jnp.where(cos_spot >= cutoff, jnp.maximum(cos_spot, 0) ** float(m.light_exponent[li]), 0.0)
                 a0, a1, a2 = (float(v) for v in m.light_attenuation[li])
                 att = att / (a0 + a1 * dist[:, 0] + a2 * dist[:, 0] ** 2)
             lights.append(

@@ -25,9 +25,7 @@ def reference_frames(name: str, n: int, seed: int = 0, stride: int = 7, size: in
     spec = env.action_spec()
     physics = env.physics
     if physics.model.ngeom != task.mj_model.ngeom:
-        raise RuntimeError(
-            f"{name}: dm_control model has {physics.model.ngeom} geoms, ours {task.mj_model.ngeom}"
-        )
+        raise RuntimeError(f"{name}: dm_control model has {physics.model.ngeom} geoms, ours {task.mj_model.ngeom}")
     renderer = mujoco.Renderer(physics.model.ptr, size, size)
     states, rgbs, segs = [], [], []
     env.reset()

@@ -215,9 +215,7 @@ def world_model_loss(model: WorldModel, params, batch, key):
     recon = model.apply(params, feat, method=WorldModel.decode)
     target = obs.astype(jnp.float32) / 255.0 - 0.5
     recon_loss = jnp.sum((recon - target) ** 2, axis=(-3, -2, -1))
-    reward_loss = two_hot.loss(
-        model.apply(params, feat, method=WorldModel.reward_logits), tm(batch["reward"])
-    )
+    reward_loss = two_hot.loss(model.apply(params, feat, method=WorldModel.reward_logits), tm(batch["reward"]))
     cont_logit = model.apply(params, feat, method=WorldModel.cont_logit)
     cont = tm(batch["cont"])
     cont_loss = optax.sigmoid_binary_cross_entropy(cont_logit, cont)
@@ -227,9 +225,7 @@ def world_model_loss(model: WorldModel, params, batch, key):
     # Free bits: below the floor a KL term is constant, so it passes no gradient.
     dyn_loss = jnp.maximum(kl_dyn, cfg.kl_free)
     rep_loss = jnp.maximum(kl_rep, cfg.kl_free)
-    loss = (
-        recon_loss + reward_loss + cont_loss + cfg.dyn_scale * dyn_loss + cfg.rep_scale * rep_loss
-    )
+    loss = recon_loss + reward_loss + cont_loss + cfg.dyn_scale * dyn_loss + cfg.rep_scale * rep_loss
     metrics = {
         "loss/image": recon_loss.mean(),
         "loss/reward": reward_loss.mean(),

@@ -21,9 +21,7 @@ class Swingup(Task):
         self.target = self.id("site", "target")
         self.tip = self.id("site", "tip")
         self.target_radius = float(m.site_size[self.target, 0])
-        self.joints = np.array(
-            [m.jnt_qposadr[self.id("joint", "shoulder")], m.jnt_qposadr[self.id("joint", "elbow")]]
-        )
+        self.joints = np.array([m.jnt_qposadr[self.id("joint", "shoulder")], m.jnt_qposadr[self.id("joint", "elbow")]])
 
     def _initial_qpos(self, key, data):
         angles = jax.random.uniform(key, (2,), minval=-np.pi, maxval=np.pi)

@@ -261,8 +261,7 @@ class Task:
         action = jnp.asarray(action)
         if action.shape != (self.action_size,):
             raise ValueError(
-                f"{self.task_name}: action must have shape ({self.action_size},), "
-                f"got {tuple(action.shape)}"
+                f"{self.task_name}: action must have shape ({self.action_size},), got {tuple(action.shape)}"
             )
         info = state.info
 

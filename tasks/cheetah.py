@@ -26,9 +26,7 @@ class Run(Task):
         for j in range(m.njnt):
             if m.jnt_limited[j]:
                 lo, hi = (float(v) for v in m.jnt_range[j])
-                qpos = qpos.at[int(m.jnt_qposadr[j])].set(
-                    jax.random.uniform(keys[j], (), minval=lo, maxval=hi)
-                )
+                qpos = qpos.at[int(m.jnt_qposadr[j])].set(jax.random.uniform(keys[j], (), minval=lo, maxval=hi))
         data = self._physics_step(data.replace(qpos=qpos), _SETTLE_STEPS)
         return data.replace(time=data.time * 0.0), {}
 

@@ -53,14 +53,9 @@ class Finger(Task):
             [self._sensor(data, "proximal"), self._sensor(data, "distal"), self._tip_position(data)]
         )
         velocity = jnp.concatenate(
-            [
-                self._sensor(data, n)
-                for n in ("proximal_velocity", "distal_velocity", "hinge_velocity")
-            ]
+            [self._sensor(data, n) for n in ("proximal_velocity", "distal_velocity", "hinge_velocity")]
         )
-        touch = jnp.log1p(
-            jnp.concatenate([self._sensor(data, "touchtop"), self._sensor(data, "touchbottom")])
-        )
+        touch = jnp.log1p(jnp.concatenate([self._sensor(data, "touchtop"), self._sensor(data, "touchbottom")]))
         return {"position": position, "velocity": velocity, "touch": touch}
 
 

@@ -57,9 +57,7 @@ class Move(Task):
         def slices_of(*types):
             wanted = {int(t) for t in types}
             ids = [i for i in range(m.nsensor) if int(m.sensor_type[i]) in wanted]
-            return np.concatenate(
-                [np.arange(m.sensor_adr[i], m.sensor_adr[i] + m.sensor_dim[i]) for i in ids]
-            )
+            return np.concatenate([np.arange(m.sensor_adr[i], m.sensor_adr[i] + m.sensor_dim[i]) for i in ids])
 
         s = mujoco.mjtSensor
         self.imu = slices_of(s.mjSENS_GYRO, s.mjSENS_ACCELEROMETER)
@@ -85,9 +83,7 @@ class Move(Task):
         return data, {}
 
     def _observation(self, data, info):
-        egocentric = jnp.concatenate(
-            [data.qpos[self.hinge_qpos], data.qvel[self.hinge_qvel], data.act]
-        )
+        egocentric = jnp.concatenate([data.qpos[self.hinge_qpos], data.qvel[self.hinge_qvel], data.act])
         return {
             "egocentric_state": egocentric,
             "torso_velocity": data.sensordata[self.velocimeter],

@@ -31,9 +31,7 @@ class Walker(Task):
         }
 
     def _reward(self, data, info):
-        standing = tolerance(
-            data.xpos[self.torso, 2], bounds=(_STAND_HEIGHT, float("inf")), margin=_STAND_HEIGHT / 2
-        )
+        standing = tolerance(data.xpos[self.torso, 2], bounds=(_STAND_HEIGHT, float("inf")), margin=_STAND_HEIGHT / 2)
         upright = (1 + data.xmat[self.torso].reshape(9)[ZZ]) / 2
         stand_reward = (3 * standing + upright) / 4
         if self.move_speed == 0:

@@ -49,10 +49,7 @@ def test_registry_has_the_20_benchmark_tasks():
         dict(bounds=(0, 1), margin=0.5, sigmoid=s, value_at_margin=0.1)
         for s in ("gaussian", "hyperbolic", "long_tail", "reciprocal", "tanh_squared")
     ]
-    + [
-        dict(bounds=(0, 1), margin=2.0, sigmoid=s, value_at_margin=0.0)
-        for s in ("cosine", "linear", "quadratic")
-    ]
+    + [dict(bounds=(0, 1), margin=2.0, sigmoid=s, value_at_margin=0.0) for s in ("cosine", "linear", "quadratic")]
     + [dict(bounds=(10, float("inf")), margin=10, sigmoid="linear", value_at_margin=0)],
 )
 def test_tolerance_matches_dm_control(kwargs):
@@ -138,9 +135,7 @@ def test_batched_reset_step_autoreset_deterministic(name):
     np.testing.assert_array_equal(np.asarray(step)[:, 0], [1, 2, 0, 1])
     np.testing.assert_array_equal(np.asarray(done)[:, 0], [False, True, False, False])
     np.testing.assert_array_equal(np.asarray(first)[:, 0], [False, False, True, False])
-    np.testing.assert_allclose(
-        np.asarray(ret)[1], np.asarray(rew)[0] + np.asarray(rew)[1], rtol=1e-5
-    )
+    np.testing.assert_allclose(np.asarray(ret)[1], np.asarray(rew)[0] + np.asarray(rew)[1], rtol=1e-5)
     np.testing.assert_array_equal(np.asarray(rew)[2], 0.0)
     # a fresh episode starts from a different initial state than the first one (new key)
     assert not np.allclose(np.asarray(obs)[2], np.asarray(s0.obs))

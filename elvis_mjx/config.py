@@ -1,0 +1,227 @@
+"""One typed, frozen config for a training run; every field documents itself in `--help`.
+
+Presets replace fields of the dataclass defaults (`tiny` for CPU/CI, `default`, `paper` for the
+paper's / reference code's settings). The resolved config is saved as `config.json` in the logdir.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import field
+
+
+def _f(default, help: str, **kw):
+    return field(default=default, metadata={"help": help, **kw})
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    # -- run
+    task: str = _f("cartpole_balance", "task name (python -c 'import tasks; print(tasks.names())')")
+    agent: str = _f("elvis", "agent: elvis (planner + actor-critic) | dreamerv3 (actor only, one critic, fixed lambda)")
+    steps: int = _f(100_000, "total agent steps summed over envs")
+    num_envs: int = _f(16, "parallel training envs (sharded over local devices)")
+    seed: int = _f(0, "PRNG seed")
+    logdir: str = _f("runs/default", "output folder (config, metrics, checkpoints, videos, rollouts)")
+    resume: bool = _f(False, "continue from the latest checkpoint in logdir")
+    chunk_steps: int = _f(500, "loop steps (per env) per jitted training chunk; logging happens between chunks")
+    # -- env
+    action_repeat: int = _f(2, "control steps per agent step")
+    episode_length: int = _f(500, "agent steps per episode")
+    frame_dropout: float = _f(0.0, "probability that an observation frame is blanked")
+    # -- replay and training schedule
+    replay_capacity: int = _f(1_000_000, "replay capacity in transitions (all envs together)")
+    seed_steps: int = _f(5_000, "agent steps (all envs) of uniform random actions before learning")
+    batch_size: int = _f(16, "sequences per update")
+    seq_len: int = _f(64, "sequence length per update")
+    train_every: int = _f(1, "loop steps between update phases")
+    updates_per_train: int = _f(1, "gradient updates per update phase")
+    # -- world model
+    deter: int = _f(512, "GRU memory size")
+    stoch: int = _f(32, "categorical latents")
+    classes: int = _f(32, "classes per latent")
+    hidden: int = _f(512, "MLP width")
+    depth: int = _f(32, "CNN base channels")
+    num_bins: int = _f(255, "two-hot bins for reward and value")
+    dtype: str = _f("float32", "compute dtype: float32 | bfloat16 (params stay float32)")
+    wm_lr: float = _f(1e-4, "world model learning rate")
+    ac_lr: float = _f(3e-5, "actor and critic learning rate")
+    # -- actor-critic and the shared return
+    imag_horizon: int = _f(16, "imagination horizon for actor-critic learning")
+    critics: int = _f(5, "critic ensemble size E")
+    discount: float = _f(0.985, "discount gamma")
+    lambda_mode: str = _f("ucb", "ucb (UCB-gated lambda_t) | fixed (ablation)")
+    lambda_schedule: str = _f("sigmoid", "linear (paper equation) | sigmoid (reference code)")
+    lambda_fixed: float = _f(0.95, "lambda when --lambda-mode fixed")
+    lambda_min: float = _f(0.1, "smallest lambda_t")
+    lambda_max: float = _f(0.95, "largest lambda_t")
+    ucb_beta: float = _f(0.1, "UCB = mean + beta * std over critics")
+    entropy: float = _f(3e-4, "actor entropy bonus")
+    # -- planner
+    planner: str = _f("gmm", "gmm (GMM-MPPI) | none (act with the actor, Dreamer-style)")
+    horizon: int = _f(16, "planning horizon H")
+    modes: int = _f(10, "GMM modes M (1 = plain MPPI)")
+    samples: int = _f(64, "samples per mode K")
+    iterations: int = _f(6, "planner iterations L")
+    elites: int = _f(8, "elites per mode used in the weights (0 = all samples)")
+    temperature: float = _f(0.5, "planner temperature tau")
+    min_std: float = _f(0.1, "planner min std")
+    max_std: float = _f(1.0, "planner max std")
+    policy_samples_min: int = _f(0, "actor candidates in the first mode")
+    policy_samples_max: int = _f(0, "actor candidates in the last mode (spread linearly)")
+    explore_std: float = _f(0.3, "Gaussian noise on the planner's action while training")
+    # -- evaluation and outputs
+    eval_every: int = _f(50_000, "agent steps between evaluations (0 = only at the end)")
+    eval_episodes: int = _f(10, "episodes per evaluation (run in parallel)")
+    checkpoint_every: int = _f(50_000, "agent steps between checkpoints")
+    keep_checkpoints: int = _f(3, "checkpoints kept")
+    checkpoint_replay: bool = _f(True, "include the replay buffer in checkpoints (exact resume)")
+    video: bool = _f(True, "write an eval video (observation | reconstruction)")
+    rollouts: bool = _f(True, "write per-eval rollout files for the viewer")
+    tensorboard: bool = _f(True, "write TensorBoard events")
+    progress: bool = _f(True, "show a progress bar")
+
+    def __post_init__(self):
+        errors = []
+        if self.num_envs <= 0:
+            errors.append(f"num_envs must be positive, got {self.num_envs}")
+        if self.steps < 1:
+            errors.append(f"steps must be >= 1, got {self.steps}")
+        if self.agent not in ("elvis", "dreamerv3"):
+            errors.append(f"agent must be elvis or dreamerv3, got {self.agent!r}")
+        if self.planner not in ("gmm", "none"):
+            errors.append(f"planner must be gmm or none, got {self.planner!r}")
+        if self.lambda_mode not in ("ucb", "fixed"):
+            errors.append(f"lambda_mode must be ucb or fixed, got {self.lambda_mode!r}")
+        if self.lambda_schedule not in ("linear", "sigmoid"):
+            errors.append(f"lambda_schedule must be linear or sigmoid, got {self.lambda_schedule!r}")
+        if self.dtype not in ("float32", "bfloat16"):
+            errors.append(f"dtype must be float32 or bfloat16, got {self.dtype!r}")
+        for name in (
+            "chunk_steps",
+            "batch_size",
+            "seq_len",
+            "train_every",
+            "episode_length",
+            "action_repeat",
+            "horizon",
+            "modes",
+            "samples",
+            "iterations",
+            "critics",
+            "imag_horizon",
+            "eval_episodes",
+        ):
+            if getattr(self, name) < 1:
+                errors.append(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.updates_per_train < 0 or self.seed_steps < 0:
+            errors.append("updates_per_train and seed_steps must be >= 0")
+        if self.replay_capacity < self.num_envs * (self.seq_len + 1):
+            errors.append(f"replay_capacity {self.replay_capacity} cannot hold one sequence of {self.seq_len} per env")
+        if not 0.0 <= self.frame_dropout <= 1.0:
+            errors.append("frame_dropout must be in [0, 1]")
+        if errors:
+            raise ValueError("; ".join(errors))
+
+    # -- derived
+    @property
+    def replay_ratio(self) -> float:
+        """Replayed sequence steps per agent env step."""
+        return self.updates_per_train * self.batch_size * self.seq_len / (self.train_every * self.num_envs)
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> Config:
+        data = json.loads(text)
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+    def replace(self, **kw) -> Config:
+        return dataclasses.replace(self, **kw)
+
+
+# Fields that may differ between a run and its resumption.
+RESUMABLE_FIELDS = frozenset(
+    {
+        "steps",
+        "resume",
+        "progress",
+        "eval_every",
+        "checkpoint_every",
+        "logdir",
+        "video",
+        "rollouts",
+        "tensorboard",
+        "keep_checkpoints",
+    }
+)
+
+PRESETS: dict[str, dict] = {
+    # Minutes on 2 CPU cores: small nets, short episodes, a small planner.
+    "tiny": dict(
+        num_envs=4,
+        steps=2_000,
+        chunk_steps=50,
+        episode_length=50,
+        replay_capacity=20_000,
+        seed_steps=200,
+        batch_size=4,
+        seq_len=16,
+        train_every=5,
+        updates_per_train=1,
+        deter=64,
+        stoch=8,
+        classes=8,
+        hidden=64,
+        depth=8,
+        num_bins=63,
+        imag_horizon=8,
+        critics=3,
+        horizon=8,
+        modes=3,
+        samples=16,
+        iterations=2,
+        elites=4,
+        eval_every=1_000,
+        eval_episodes=2,
+        checkpoint_every=1_000,
+    ),
+    "default": dict(),
+    # The paper / public reference code: M=10, K=64 (8 elites), L=6, H=16, 5 critics, 1M replay, eval 10
+    # episodes every 50k steps, 2 updates of 16 x 64 per env step.
+    "paper": dict(
+        num_envs=16,
+        steps=500_000,
+        modes=10,
+        samples=64,
+        elites=8,
+        iterations=6,
+        horizon=16,
+        imag_horizon=16,
+        critics=5,
+        replay_capacity=1_000_000,
+        batch_size=16,
+        seq_len=64,
+        updates_per_train=32,
+        train_every=1,
+        policy_samples_min=6,
+        policy_samples_max=58,
+        eval_every=50_000,
+        eval_episodes=10,
+    ),
+}
+
+
+def make_config(preset: str = "default", **overrides) -> Config:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; valid: {', '.join(PRESETS)}")
+    base = Config()
+    values = {**PRESETS[preset], **{k: v for k, v in overrides.items() if v is not None}}
+    names = {f.name for f in dataclasses.fields(Config)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ValueError(f"unknown config fields: {unknown}")
+    return dataclasses.replace(base, **values)

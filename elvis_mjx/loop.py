@@ -1,0 +1,312 @@
+"""The training loop: one jitted `lax.scan` per chunk over agent steps (DESIGN.md, Data flow).
+
+Each scan step, for all B envs at once:
+  1. write the current (obs, previous action, reward, cont, is_first) to the on-device replay;
+  2. act: random during the seed phase, else posterior belief update + GMM-MPPI (or the actor);
+  3. step the batched MJX envs (physics x action_repeat, then render);
+  4. every `train_every` steps: `updates_per_train` world-model + actor-critic updates.
+Between chunks (Python): logging, evaluation, checkpoints, videos and rollout files (`train.py`).
+
+`make_trainer(cfg)` returns a `Trainer` of pure functions: `init(key)`, `chunk(carry)`,
+`evaluate(carry, key)`; all state lives in the `TrainCarry` pytree.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as PS
+
+import tasks
+from elvis_mjx import actor_critic as AC
+from elvis_mjx import planner as P
+from elvis_mjx import replay as RB
+from elvis_mjx.agent import AgentState, OptimConfig, make_agent
+from elvis_mjx.config import Config
+from elvis_mjx.policy import ActState, act, init_act_state
+from elvis_mjx.rssm import WorldModel, WorldModelConfig, features, imagine_actions
+from tasks.base import EnvState
+from tasks.batched import BatchedEnv
+
+
+@struct.dataclass
+class TrainCarry:
+    """Everything a run needs to continue exactly: envs, acting state, replay, learner, key."""
+
+    env: EnvState  # [B]
+    act: ActState  # [B]
+    replay: RB.Replay
+    agent: AgentState
+    key: jax.Array
+    env_steps: jax.Array  # int32 [] agent steps summed over envs
+    loop_steps: jax.Array  # int32 [] scan steps taken
+
+
+def model_configs(cfg: Config, action_size: int):
+    wm = WorldModelConfig(
+        action_size=action_size,
+        deter=cfg.deter,
+        stoch=cfg.stoch,
+        classes=cfg.classes,
+        hidden=cfg.hidden,
+        depth=cfg.depth,
+        num_bins=cfg.num_bins,
+        dtype=cfg.dtype,
+    )
+    dreamer = cfg.agent == "dreamerv3"
+    ac = AC.ActorCriticConfig(
+        horizon=cfg.imag_horizon,
+        critics=1 if dreamer else cfg.critics,
+        hidden=cfg.hidden,
+        discount=cfg.discount,
+        lambda_mode="fixed" if dreamer else cfg.lambda_mode,
+        lambda_fixed=cfg.lambda_fixed,
+        lambda_schedule=cfg.lambda_schedule,
+        lambda_min=cfg.lambda_min,
+        lambda_max=cfg.lambda_max,
+        ucb_beta=cfg.ucb_beta,
+        entropy=cfg.entropy,
+    )
+    plan = P.PlannerConfig(
+        horizon=cfg.horizon,
+        modes=cfg.modes,
+        samples=cfg.samples,
+        iterations=cfg.iterations,
+        temperature=cfg.temperature,
+        min_std=cfg.min_std,
+        max_std=cfg.max_std,
+        elites=cfg.elites,
+        policy_samples_min=cfg.policy_samples_min,
+        policy_samples_max=cfg.policy_samples_max,
+    )
+    opt = OptimConfig(wm_lr=cfg.wm_lr, actor_lr=cfg.ac_lr, critic_lr=cfg.ac_lr)
+    return wm, ac, plan, opt
+
+
+@dataclasses.dataclass(frozen=True)
+class Trainer:
+    cfg: Config
+    task: tasks.Task
+    nets: AC.Nets
+    plan_cfg: P.PlannerConfig
+    use_planner: bool
+    mesh: Mesh
+    init: Callable
+    chunk: Callable
+    evaluate: Callable
+    shard: Callable
+    replay_bytes: int
+
+
+def _env_sharding(mesh: Mesh, tree, axis: int):
+    """NamedSharding per leaf: split the env axis `axis` over the mesh's 'data' axis."""
+
+    def spec(x):
+        if not hasattr(x, "ndim") or x.ndim <= axis:
+            return NamedSharding(mesh, PS())
+        parts = [None] * x.ndim
+        parts[axis] = "data"
+        return NamedSharding(mesh, PS(*parts))
+
+    return jax.tree.map(spec, tree)
+
+
+def make_trainer(cfg: Config, devices=None) -> Trainer:
+    devices = devices or jax.local_devices()
+    if cfg.num_envs % len(devices):
+        raise ValueError(f"num_envs={cfg.num_envs} is not divisible by the {len(devices)} local devices")
+    mesh = Mesh(np.asarray(devices), ("data",))
+    task = tasks.make(
+        cfg.task, action_repeat=cfg.action_repeat, episode_length=cfg.episode_length, frame_dropout=cfg.frame_dropout
+    )
+    if task.config.obs_type != "pixels":
+        raise ValueError("training needs pixel observations")
+    env = BatchedEnv(task, cfg.num_envs)
+    eval_env = BatchedEnv(
+        tasks.make(
+            cfg.task,
+            action_repeat=cfg.action_repeat,
+            episode_length=cfg.episode_length,
+            frame_dropout=cfg.frame_dropout,
+        ),
+        cfg.eval_episodes,
+    )
+    wm_cfg, ac_cfg, plan_cfg, opt_cfg = model_configs(cfg, task.action_size)
+    agent = make_agent(wm_cfg, ac_cfg, opt_cfg)
+    nets = agent.nets
+    use_planner = cfg.agent == "elvis" and cfg.planner == "gmm"
+    obs_shape = task.observation_shape
+    nbytes = RB.check_fits(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size)
+
+    def init(key) -> TrainCarry:
+        k_env, k_agent, key = jax.random.split(key, 3)
+        return TrainCarry(
+            env=env.reset(k_env),
+            act=init_act_state(nets, plan_cfg, cfg.num_envs),
+            replay=RB.create(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size),
+            agent=agent.init(k_agent),
+            key=key,
+            env_steps=jnp.int32(0),
+            loop_steps=jnp.int32(0),
+        )
+
+    def update_phase(agent_state, replay, key):
+        def one(carry, k):
+            st, _ = carry
+            k_s, k_u = jax.random.split(k)
+            batch = RB.sample(replay, k_s, cfg.batch_size, cfg.seq_len)
+            st, m = agent.update(st, batch, k_u)
+            return (st, m), None
+
+        dummy = _zero_metrics()
+        (agent_state, metrics), _ = jax.lax.scan(
+            one, (agent_state, dummy), jax.random.split(key, cfg.updates_per_train)
+        )
+        return agent_state, metrics
+
+    metric_shapes = {}
+
+    def _zero_metrics():
+        return {k: jnp.float32(0.0) for k in metric_shapes["names"]}
+
+    def loop_step(carry: TrainCarry, _):
+        key, k_act, k_upd = jax.random.split(carry.key, 3)
+        e = carry.env
+        record = {
+            "obs": e.obs,
+            "action": jnp.where(e.first[:, None], 0.0, carry.act.prev_action),
+            "reward": e.reward,
+            "cont": e.discount,
+            "is_first": e.first,
+        }
+        replay = RB.add(carry.replay, record)
+        seed_phase = carry.env_steps < cfg.seed_steps
+
+        def random_act(_):
+            a = jax.random.uniform(k_act, (cfg.num_envs, task.action_size), minval=-1.0, maxval=1.0)
+            return a, carry.act.replace(prev_action=a)
+
+        def policy_act(_):
+            a, st, _ = act(
+                nets,
+                plan_cfg,
+                use_planner,
+                carry.agent.params,
+                carry.agent.norms,
+                carry.act,
+                e.obs,
+                e.first,
+                k_act,
+                cfg.explore_std,
+                True,
+            )
+            return a, st
+
+        action, act_state = jax.lax.cond(seed_phase, random_act, policy_act, None)
+        new_env = env.step(e, action)
+        should_train = (
+            (~seed_phase)
+            & (carry.loop_steps % cfg.train_every == 0)
+            & (RB.size(replay) >= cfg.seq_len)
+            & (cfg.updates_per_train > 0)
+        )
+        agent_state, metrics = jax.lax.cond(
+            should_train,
+            lambda: update_phase(carry.agent, replay, k_upd),
+            lambda: (carry.agent, _zero_metrics()),
+        )
+        finished = new_env.done
+        out = {
+            "trained": should_train.astype(jnp.float32),
+            "ep_return_sum": jnp.sum(jnp.where(finished, new_env.metrics["episode_return"], 0.0)),
+            "ep_count": jnp.sum(finished.astype(jnp.float32)),
+            "reward_mean": jnp.mean(new_env.reward),
+            **metrics,
+        }
+        new = TrainCarry(
+            new_env, act_state, replay, agent_state, key, carry.env_steps + cfg.num_envs, carry.loop_steps + 1
+        )
+        return new, out
+
+    # Discover the metric names once (abstractly, no compute).
+    def _probe():
+        st = agent.init(jax.random.PRNGKey(0))
+        rb = RB.create(cfg.num_envs * (cfg.seq_len + 1), cfg.num_envs, obs_shape, task.action_size)
+        batch = RB.sample(rb, jax.random.PRNGKey(0), cfg.batch_size, cfg.seq_len)
+        return agent.update(st, batch, jax.random.PRNGKey(1))[1]
+
+    metric_shapes["names"] = sorted(jax.eval_shape(_probe).keys())
+
+    def chunk(carry: TrainCarry):
+        carry, outs = jax.lax.scan(loop_step, carry, None, length=cfg.chunk_steps)
+        trained = outs["trained"]
+        n_train = jnp.sum(trained)
+        summary = {
+            k: jnp.sum(v * trained) / jnp.maximum(n_train, 1.0) for k, v in outs.items() if k in metric_shapes["names"]
+        }
+        summary["train/episodes"] = jnp.sum(outs["ep_count"])
+        summary["train/episode_return"] = jnp.sum(outs["ep_return_sum"]) / jnp.maximum(jnp.sum(outs["ep_count"]), 1.0)
+        summary["train/reward_mean"] = jnp.mean(outs["reward_mean"])
+        summary["train/update_phases"] = n_train
+        summary["train/updates_skipped_total"] = carry.agent.skipped.astype(jnp.float32)
+        summary["train/nonfinite_env_resets"] = jnp.sum(carry.env.metrics["nonfinite"])
+        return carry, summary
+
+    def evaluate(carry: TrainCarry, key):
+        """eval_episodes full episodes in parallel, planner in eval mode (no exploration noise)."""
+        params, norms = carry.agent.params, carry.agent.norms
+        k_env, key = jax.random.split(key)
+        e0 = eval_env.reset(k_env)
+        a0 = init_act_state(nets, plan_cfg, cfg.eval_episodes)
+
+        def step(c, k):
+            e, a_state = c
+            k_act, k_img = jax.random.split(k)
+            action, a_new, info = act(
+                nets, plan_cfg, use_planner, params, norms, a_state, e.obs, e.first, k_act, 0.0, False
+            )
+            feat0 = features(jax.tree.map(lambda x: x[0], a_new.belief))
+            recon = nets.wm.apply(params["wm"], feat0, method=WorldModel.decode)
+            recon = jnp.clip((recon + 0.5) * 255.0, 0, 255).astype(jnp.uint8)
+            rec = {
+                "obs": e.obs[0],
+                "recon": recon,
+                "qpos": e.data.qpos[0],
+                "qvel": e.data.qvel[0],
+                "reward": e.reward[0],
+                "action": action[0],
+            }
+            if use_planner:
+                rec.update({k: v[0] for k, v in info.items()})
+                best = info["mean"][0, info["best_mode"][0]]
+                b0 = jax.tree.map(lambda x: x[0:1], a_new.belief)
+                traj = imagine_actions(nets.wm, params["wm"], b0, best[:, None], k_img, mode=True)
+                img = nets.wm.apply(params["wm"], features(traj)[1:, 0], method=WorldModel.decode)
+                rec["imagined"] = jnp.clip((img + 0.5) * 255.0, 0, 255).astype(jnp.uint8)
+            e_new = eval_env.step(e, action)
+            return (e_new, a_new), rec
+
+        (e_end, _), recs = jax.lax.scan(step, (e0, a0), jax.random.split(key, cfg.episode_length))
+        return e_end.metrics["episode_return"], recs
+
+    def shard(carry: TrainCarry) -> TrainCarry:
+        """Places the carry on the mesh: env axes split over devices, the rest replicated."""
+        rep = NamedSharding(mesh, PS())
+        shardings = TrainCarry(
+            env=_env_sharding(mesh, carry.env, 0),
+            act=_env_sharding(mesh, carry.act, 0),
+            replay=RB.Replay(data=_env_sharding(mesh, carry.replay.data, 1), pos=rep),
+            agent=jax.tree.map(lambda _: rep, carry.agent),
+            key=rep,
+            env_steps=rep,
+            loop_steps=rep,
+        )
+        return jax.device_put(carry, shardings)
+
+    return Trainer(cfg, task, nets, plan_cfg, use_planner, mesh, init, chunk, evaluate, shard, nbytes)

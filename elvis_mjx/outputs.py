@@ -1,0 +1,101 @@
+"""Run outputs: metrics.jsonl + TensorBoard, curves.png, eval videos, viewer rollout files.
+
+Metric names are namespaced: `train/` (acting and learning statistics), `eval/` (evaluation
+returns), `loss/` (loss terms), `perf/` (throughput); docs/METRICS.md explains each.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import time
+
+import numpy as np
+
+
+class MetricsLogger:
+    def __init__(self, logdir: pathlib.Path, tensorboard: bool = True):
+        self.path = logdir / "metrics.jsonl"
+        self.writer = None
+        if tensorboard:
+            from tensorboardX import SummaryWriter
+
+            self.writer = SummaryWriter(str(logdir / "tb"))
+
+    def log(self, step: int, metrics: dict) -> None:
+        clean = {k: float(v) for k, v in metrics.items()}
+        with self.path.open("a") as f:
+            f.write(json.dumps({"step": int(step), "time": time.time(), **clean}) + "\n")
+        if self.writer is not None:
+            for k, v in clean.items():
+                if math.isfinite(v):
+                    self.writer.add_scalar(k, v, int(step))
+            self.writer.flush()
+
+    def close(self):
+        if self.writer is not None:
+            self.writer.close()
+
+
+def read_metrics(path: pathlib.Path) -> list[dict]:
+    """Parses metrics.jsonl, skipping a partially written last line."""
+    rows = []
+    if not path.exists():
+        return rows
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return rows
+
+
+def plot_curves(logdir: pathlib.Path, title: str = "") -> pathlib.Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = read_metrics(logdir / "metrics.jsonl")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ev = [(r["step"], r["eval/return_mean"]) for r in rows if "eval/return_mean" in r]
+    tr = [(r["step"], r["train/episode_return"]) for r in rows if r.get("train/episodes", 0) > 0]
+    if tr:
+        ax.plot(*zip(*tr, strict=True), alpha=0.5, label="train episodes")
+    if ev:
+        ax.plot(*zip(*ev, strict=True), marker="o", label="eval")
+    ax.set_xlabel("agent steps")
+    ax.set_ylabel("episode return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    out = logdir / "curves.png"
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def write_video(path: pathlib.Path, obs: np.ndarray, recon: np.ndarray, fps: int = 25, scale: int = 4) -> None:
+    """obs, recon uint8 [T, H, W, 3] -> mp4 of the two side by side, upscaled."""
+    import cv2
+
+    frames = np.concatenate([obs, recon], axis=2)
+    t, h, w, _ = frames.shape
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w * scale, h * scale))
+    if not writer.isOpened():
+        raise RuntimeError(f"opencv cannot write {path}")
+    for f in frames:
+        big = cv2.resize(f, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
+        writer.write(cv2.cvtColor(big, cv2.COLOR_RGB2BGR))
+    writer.release()
+
+
+def write_rollout(path: pathlib.Path, task: str, step: int, recs: dict, returns: np.ndarray) -> None:
+    """One eval episode of env 0 for the viewer (npz, written to a temp name then renamed)."""
+    data = {k: np.asarray(v) for k, v in recs.items()}
+    data["returns"] = np.asarray(returns)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, task=np.array(task), step=np.array(step), **data)
+    tmp.replace(path)

@@ -1,0 +1,146 @@
+"""Acting: posterior belief update, then GMM-MPPI over the world model (or the actor alone).
+
+    act_state = init_act_state(nets, plan_cfg, num_envs)
+    action, act_state, info = act(nets, plan_cfg, params, norms, act_state, obs, is_first, key, explore)
+
+The planner's score of an action sequence is the shared UCB-gated λ-return G_0 of the world
+model's prior rollout along it (`actor_critic.imagined_return`, the same code the critics learn
+from); latents are taken at their mode during planning so that all candidates of one call are
+compared on the same imagined dynamics.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from elvis_mjx import actor_critic as AC
+from elvis_mjx import planner as P
+from elvis_mjx.rssm import Belief, WorldModel, features, imagine_actions, initial_belief
+
+
+@struct.dataclass
+class ActState:
+    """Per-env acting state [B, ...]: belief, the action that led to the current obs, planner."""
+
+    belief: Belief
+    prev_action: jax.Array
+    planner: P.PlannerState
+
+
+def init_act_state(nets: AC.Nets, plan_cfg: P.PlannerConfig, num_envs: int) -> ActState:
+    a = nets.wm_cfg.action_size
+    pstate = P.PlannerState.create(plan_cfg, a)
+    return ActState(
+        belief=initial_belief(nets.wm_cfg, (num_envs,)),
+        prev_action=jnp.zeros((num_envs, a)),
+        planner=jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs,) + x.shape), pstate),
+    )
+
+
+def make_world_model_score(nets: AC.Nets, params, norms: AC.ACNorms, belief: Belief, key):
+    """score_fn(actions [N, H, A]) -> G_0 [N] from one env's belief [..]."""
+
+    def score(actions):
+        n = actions.shape[0]
+        start = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), belief)
+        traj = imagine_actions(nets.wm, params["wm"], start, jnp.swapaxes(actions, 0, 1), key, mode=True)
+        ret, *_ = AC.imagined_return(nets, params, features(traj), norms, update_norm=False)
+        return ret[0]
+
+    return score
+
+
+def actor_prior(nets: AC.Nets, params, belief: Belief, horizon: int, key, num: int = 0):
+    """The actor's H-step proposal from `belief`: its mean sequence [H, A] along the imagined rollout
+    and `num` sampled sequences [num, H, A] (policy candidates for the planner)."""
+
+    def rollout(b, k, sample):
+        def step(carry, kk):
+            bb = carry
+            mean, std = nets.actor.apply(params["actor"], features(bb))
+            a = AC.sample_action(mean, std, kk)[0] if sample else mean
+            return nets.wm.apply(params["wm"], bb, a, kk, True, method=WorldModel.img_step), a
+
+        _, acts = jax.lax.scan(step, b, jax.random.split(k, horizon))
+        return acts
+
+    k_mean, k_samp = jax.random.split(key)
+    mean_seq = rollout(belief, k_mean, False)
+    if num == 0:
+        return mean_seq, None
+    samples = jax.vmap(lambda k: rollout(belief, k, True))(jax.random.split(k_samp, num))
+    return mean_seq, samples
+
+
+def act(
+    nets: AC.Nets,
+    plan_cfg: P.PlannerConfig,
+    use_planner: bool,
+    params,
+    norms: AC.ACNorms,
+    state: ActState,
+    obs,
+    is_first,
+    key,
+    explore_std: float,
+    stochastic: bool,
+):
+    """One acting step for all envs. obs [B, H, W, 3] uint8, is_first [B] bool.
+
+    Returns (action [B, A], new ActState, info dict with the PlanResult fields when planning).
+    """
+    k_obs, k_plan = jax.random.split(key)
+    keep = ~is_first
+    belief = jax.tree.map(
+        lambda v, z: jnp.where(keep.reshape(keep.shape + (1,) * (v.ndim - 1)), v, z),
+        state.belief,
+        initial_belief(nets.wm_cfg, is_first.shape),
+    )
+    prev_action = jnp.where(keep[:, None], state.prev_action, 0.0)
+    embed = nets.wm.apply(params["wm"], obs, method=WorldModel.embed)
+    post, _ = nets.wm.apply(params["wm"], belief, prev_action, embed, k_obs, method=WorldModel.obs_step)
+    b = obs.shape[0]
+    keys = jax.random.split(k_plan, b)
+    info = {}
+    if use_planner:
+        pstate = jax.tree.map(
+            lambda v, z: jnp.where(keep.reshape(keep.shape + (1,) * (v.ndim - 1)), v, z),
+            state.planner,
+            P.PlannerState.create(plan_cfg, nets.wm_cfg.action_size),
+        )
+        n_pol = plan_cfg.policy_samples_max
+
+        def plan_one(belief_i, pstate_i, key_i):
+            k_prior, k_score, k_p = jax.random.split(key_i, 3)
+            prior, pol = actor_prior(
+                nets, params, belief_i, plan_cfg.horizon, k_prior, n_pol * plan_cfg.modes if n_pol else 0
+            )
+            if pol is not None:
+                # [M * n_pol, H, A] -> [M, K, H, A]; the planner's mask picks each mode's first few.
+                pol = pol.reshape((plan_cfg.modes, n_pol) + pol.shape[1:])
+                pad = jnp.zeros((plan_cfg.modes, plan_cfg.samples - n_pol) + pol.shape[2:])
+                pol = jnp.concatenate([pol, pad], 1)
+            score = make_world_model_score(nets, params, norms, belief_i, k_score)
+            return P.plan(score, pstate_i, prior, k_p, plan_cfg, policy_samples=pol, explore_std=explore_std)
+
+        result = jax.vmap(plan_one)(post, pstate, keys)
+        action = result.action
+        new_planner = jax.vmap(P.next_state)(result)
+        info = {
+            "mean": result.mean,
+            "std": result.std,
+            "mode_scores": result.mode_scores,
+            "best_mode": result.best_mode,
+            "top_samples": result.top_samples,
+            "top_scores": result.top_scores,
+        }
+    else:
+        mean, std = nets.actor.apply(params["actor"], features(post))
+        if stochastic:
+            action = jax.vmap(lambda m, s, k: AC.sample_action(m, s, k)[0])(mean, std, keys)
+        else:
+            action = mean
+        new_planner = state.planner
+    return action, ActState(post, action, new_planner), info

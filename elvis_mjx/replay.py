@@ -1,0 +1,103 @@
+"""On-device ring buffer of per-env sequences, uniform sampling of fixed-length windows.
+
+Storage is time-major per env: field [C, B, ...] with C = capacity // num_envs slots per env. Every
+loop step writes one row for all B envs at slot `pos % C`. A sampled window of length L never
+crosses the write pointer, so it is always a contiguous piece of one env's history (it may cross
+episode boundaries; `is_first` marks them and the world model resets there, as in DreamerV3).
+
+A record (one row): obs uint8 [H, W, 3], action [A] (the action that led to obs), reward [],
+cont [] (1 - terminal), is_first [] bool.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+
+@struct.dataclass
+class Replay:
+    data: dict  # field -> [C, B, ...]
+    pos: jax.Array  # int32 [] rows written so far (slot = pos % C)
+
+
+def record_spec(obs_shape, action_size) -> dict:
+    return {
+        "obs": (tuple(obs_shape), jnp.uint8),
+        "action": ((action_size,), jnp.float32),
+        "reward": ((), jnp.float32),
+        "cont": ((), jnp.float32),
+        "is_first": ((), jnp.bool_),
+    }
+
+
+def replay_bytes(capacity: int, num_envs: int, obs_shape, action_size) -> int:
+    slots = capacity // num_envs
+    total = 0
+    for shape, dtype in record_spec(obs_shape, action_size).values():
+        total += slots * num_envs * int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+    return total
+
+
+def device_free_bytes(device=None) -> int | None:
+    """Free memory of the device if the backend reports it (GPU/TPU), else None (CPU)."""
+    device = device or jax.devices()[0]
+    try:
+        stats = device.memory_stats()
+    except Exception:  # noqa: BLE001 - backends without stats
+        return None
+    if not stats or "bytes_limit" not in stats:
+        return None
+    return int(stats["bytes_limit"] - stats.get("bytes_in_use", 0))
+
+
+def check_fits(capacity: int, num_envs: int, obs_shape, action_size, headroom: float = 0.6) -> int:
+    """Returns the replay size in bytes; raises MemoryError (before any allocation) if it cannot fit."""
+    need = replay_bytes(capacity, num_envs, obs_shape, action_size)
+    free = device_free_bytes()
+    if free is not None and need > headroom * free:
+        raise MemoryError(
+            f"replay of {capacity} transitions needs {need / 2**30:.1f} GiB but the device has "
+            f"{free / 2**30:.1f} GiB free (at most {headroom:.0%} of it may go to replay); lower --replay-capacity"
+        )
+    return need
+
+
+def create(capacity: int, num_envs: int, obs_shape, action_size) -> Replay:
+    slots = capacity // num_envs
+    data = {
+        k: jnp.zeros((slots, num_envs) + shape, dtype)
+        for k, (shape, dtype) in record_spec(obs_shape, action_size).items()
+    }
+    return Replay(data=data, pos=jnp.int32(0))
+
+
+def add(replay: Replay, record: dict) -> Replay:
+    """Writes one row: every field [B, ...]."""
+    slots = next(iter(replay.data.values())).shape[0]
+    slot = replay.pos % slots
+    data = {
+        k: jax.lax.dynamic_update_index_in_dim(v, record[k].astype(v.dtype), slot, 0) for k, v in replay.data.items()
+    }
+    return Replay(data=data, pos=replay.pos + 1)
+
+
+def size(replay: Replay) -> jax.Array:
+    """Rows currently held per env."""
+    slots = next(iter(replay.data.values())).shape[0]
+    return jnp.minimum(replay.pos, slots)
+
+
+def sample(replay: Replay, key, batch: int, length: int) -> dict:
+    """Uniform windows: returns field -> [batch, length, ...] (needs size(replay) >= length)."""
+    slots, num_envs = next(iter(replay.data.values())).shape[:2]
+    k_env, k_start = jax.random.split(key)
+    env = jax.random.randint(k_env, (batch,), 0, num_envs)
+    n = size(replay)
+    # Oldest row held is at slot (pos - n) % slots; valid window starts are the n - length + 1 after it.
+    offset = jax.random.randint(k_start, (batch,), 0, jnp.maximum(n - length + 1, 1))
+    start = (replay.pos - n + offset) % slots
+    t = (start[:, None] + jnp.arange(length)[None, :]) % slots  # [batch, length]
+    return {k: v[t, env[:, None]] for k, v in replay.data.items()}

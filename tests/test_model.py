@@ -1,0 +1,107 @@
+"""World model, critic ensemble and actor on synthetic data and on real pixel episodes."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from elvis_mjx import actor_critic as AC
+from elvis_mjx.agent import OptimConfig, make_agent
+from elvis_mjx.rssm import WorldModelConfig, features, init_world_model, initial_belief, observe, world_model_loss
+
+TINY = WorldModelConfig(action_size=2, deter=32, stoch=4, classes=4, hidden=32, depth=4, num_bins=31)
+TINY_AC = AC.ActorCriticConfig(horizon=5, critics=3, hidden=32, layers=1)
+
+
+def random_batch(key, b=3, t=6, a=2):
+    k1, k2, k3 = jax.random.split(key, 3)
+    return {
+        "obs": jax.random.randint(k1, (b, t, 64, 64, 3), 0, 255).astype(jnp.uint8),
+        "action": jax.random.uniform(k2, (b, t, a), minval=-1, maxval=1),
+        "reward": jax.random.normal(k3, (b, t)),
+        "cont": jnp.ones((b, t)),
+        "is_first": jnp.zeros((b, t), bool).at[:, 0].set(True).at[1, 3].set(True),
+    }
+
+
+def test_observe_shapes_and_episode_start_resets():
+    model, params = init_world_model(TINY, jax.random.PRNGKey(0))
+    batch = random_batch(jax.random.PRNGKey(1))
+    tm = lambda x: jnp.swapaxes(x, 0, 1)
+    emb = model.apply(params, tm(batch["obs"]), method=model.embed)
+    posts, priors = observe(
+        model,
+        params,
+        emb,
+        tm(batch["action"]),
+        tm(batch["is_first"]),
+        initial_belief(TINY, (3,)),
+        jax.random.PRNGKey(2),
+    )
+    assert posts.deter.shape == (6, 3, 32) and posts.stoch.shape == (6, 3, 4, 4)
+    assert features(posts).shape == (6, 3, TINY.feat_size)
+    # A reset at t=3 in sequence 1: the prior there is the one from the zero belief and zero action,
+    # identical to the prior at t=0 of the same sequence (same observation-independent start).
+    np.testing.assert_allclose(np.asarray(priors.deter[3, 1]), np.asarray(priors.deter[0, 1]), atol=1e-6)
+    assert not np.allclose(np.asarray(priors.deter[3, 0]), np.asarray(priors.deter[0, 0]))
+
+
+def test_losses_and_gradients_finite_and_update_runs():
+    agent = make_agent(TINY, TINY_AC, OptimConfig())
+    state = agent.init(jax.random.PRNGKey(0))
+    new_state, metrics = jax.jit(agent.update)(state, random_batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))
+    for k, v in metrics.items():
+        assert np.isfinite(float(v)), k
+    assert int(new_state.updates) == 1 and int(new_state.skipped) == 0
+    moved = jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), new_state.params, state.params)
+    assert max(jax.tree.leaves(moved["wm"])) > 0 and max(jax.tree.leaves(moved["actor"])) > 0
+
+
+def test_nan_batch_is_skipped_and_counted():
+    agent = make_agent(TINY, TINY_AC, OptimConfig())
+    state = agent.init(jax.random.PRNGKey(0))
+    batch = random_batch(jax.random.PRNGKey(1))
+    batch["reward"] = batch["reward"].at[0, 2].set(jnp.nan)
+    new_state, metrics = jax.jit(agent.update)(state, batch, jax.random.PRNGKey(2))
+    assert int(new_state.skipped) == 1 and int(new_state.updates) == 0
+    assert float(metrics["train/update_skipped"]) == 1.0
+    same = jax.tree.map(lambda a, b: bool(jnp.array_equal(a, b)), new_state.params, state.params)
+    assert all(jax.tree.leaves(same))
+
+
+def test_free_bits_floor_has_zero_gradient():
+    """With the floor above any KL the model can reach, the KL terms pass no gradient."""
+    model, params = init_world_model(TINY, jax.random.PRNGKey(0))
+    batch = random_batch(jax.random.PRNGKey(1))
+
+    def kl_only(p, cfg):
+        m = type(model)(cfg)
+        _, (metrics, _) = world_model_loss(m, p, batch, jax.random.PRNGKey(3))
+        return metrics
+
+    import dataclasses
+
+    high = dataclasses.replace(TINY, kl_free=1e6)
+
+    def kl_loss(p, cfg):
+        m = type(model)(cfg)
+        loss, (metrics, _) = world_model_loss(m, p, batch, jax.random.PRNGKey(3))
+        return loss - metrics["loss/image"] - metrics["loss/reward"] - metrics["loss/cont"]
+
+    g_high = jax.grad(kl_loss)(params, high)
+    assert max(float(jnp.abs(x).max()) for x in jax.tree.leaves(g_high)) == 0.0
+    low = dataclasses.replace(TINY, kl_free=0.0)
+    g_low = jax.grad(kl_loss)(params, low)
+    assert max(float(jnp.abs(x).max()) for x in jax.tree.leaves(g_low)) > 0.0
+    assert float(kl_only(params, TINY)["loss/kl_dyn"]) >= 0.0
+
+
+def test_bfloat16_compute_keeps_float32_params():
+    import dataclasses
+
+    agent = make_agent(dataclasses.replace(TINY, dtype="bfloat16"), TINY_AC, OptimConfig())
+    state = agent.init(jax.random.PRNGKey(0))
+    assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(state.params))
+    new_state, metrics = jax.jit(agent.update)(state, random_batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))
+    assert np.isfinite(float(metrics["loss/world_model"]))

@@ -1,0 +1,249 @@
+"""Train ELVIS on a batched MJX task from pixels.
+
+    python train.py --task cheetah_run --num-envs 16
+    python train.py --preset tiny                      # minutes on a CPU
+    python train.py --logdir runs/x --resume           # continue from the latest checkpoint
+
+Every flag is a field of `elvis_mjx.config.Config` (see --help). Outputs in --logdir: config.json,
+metrics.jsonl, tb/ (TensorBoard), curves.png, videos/, rollouts/ (for `python -m viewer`),
+checkpoints/. Bad input prints one line and exits with code 2 without touching existing files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import pathlib
+import sys
+import time
+
+EXIT_BAD_INPUT = 2
+
+
+def _bool(text: str) -> bool:
+    low = text.lower()
+    if low in ("1", "true", "yes", "on"):
+        return True
+    if low in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected a boolean, got {text!r}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from elvis_mjx.config import PRESETS, Config
+
+    p = argparse.ArgumentParser(
+        description="Train ELVIS (GMM-MPPI + UCB-gated lambda returns on an RSSM) on MJX tasks from pixels.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "--preset",
+        default=None,
+        choices=sorted(PRESETS),
+        help="base settings: tiny (CPU/CI), default, paper (the paper's planner and replay ratio); "
+        "without it: tiny when JAX sees no accelerator, else default",
+    )
+    defaults = Config()
+    for f in dataclasses.fields(Config):
+        flag = "--" + f.name.replace("_", "-")
+        kind = f.type if isinstance(f.type, type) else {"int": int, "float": float, "str": str, "bool": bool}[f.type]
+        help_text = f.metadata.get("help", "")
+        if kind is bool:
+            p.add_argument(
+                flag,
+                type=_bool,
+                nargs="?",
+                const=True,
+                default=None,
+                help=f"{help_text} (default {getattr(defaults, f.name)})",
+            )
+        else:
+            p.add_argument(flag, type=kind, default=None, help=f"{help_text} (default {getattr(defaults, f.name)})")
+    return p
+
+
+class BadInput(Exception):
+    pass
+
+
+def resolve_config(args: argparse.Namespace):
+    import jax
+
+    import tasks
+    from elvis_mjx.config import RESUMABLE_FIELDS, Config, make_config
+
+    overrides = {k: v for k, v in vars(args).items() if k != "preset" and v is not None}
+    preset = args.preset or ("default" if any(d.platform != "cpu" for d in jax.devices()) else "tiny")
+    logdir = pathlib.Path(overrides.get("logdir") or (Config().logdir if preset != "tiny" else "runs/tiny"))
+    overrides["logdir"] = str(logdir)
+    saved = logdir / "config.json"
+    if overrides.get("resume"):
+        if not saved.exists():
+            raise BadInput(f"--resume: no run in {logdir} (config.json missing)")
+        try:
+            old = Config.from_json(saved.read_text())
+        except (ValueError, TypeError) as err:
+            raise BadInput(f"--resume: {saved} is unreadable: {err}") from err
+        # The saved run defines the config; only resumable fields may be overridden.
+        clash = {
+            k: (getattr(old, k), v) for k, v in overrides.items() if k not in RESUMABLE_FIELDS and getattr(old, k) != v
+        }
+        if clash:
+            detail = ", ".join(f"{k}: run has {a!r}, got {b!r}" for k, (a, b) in clash.items())
+            raise BadInput(f"--resume: config does not match the run in {logdir} ({detail})")
+        cfg = old.replace(**{k: v for k, v in overrides.items() if k in RESUMABLE_FIELDS})
+    else:
+        try:
+            cfg = make_config(preset, **overrides)
+        except ValueError as err:
+            raise BadInput(str(err)) from err
+        if (logdir / "checkpoints").exists() and any((logdir / "checkpoints").iterdir()):
+            raise BadInput(f"{logdir} already holds a run; pass --resume or choose another --logdir")
+    if cfg.task not in tasks.names():
+        raise BadInput(f"unknown task {cfg.task!r}; valid tasks: {', '.join(tasks.names())}")
+    return cfg
+
+
+def run(cfg, log=print) -> dict:
+    """Trains per `cfg`; returns a summary dict. Raises CheckpointError on a bad checkpoint."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from elvis_mjx import outputs
+    from elvis_mjx.checkpoint import Checkpointer
+    from elvis_mjx.loop import make_trainer
+
+    logdir = pathlib.Path(cfg.logdir)
+    trainer = make_trainer(cfg)
+    log(
+        f"task {cfg.task}: {cfg.num_envs} envs on {len(trainer.mesh.devices)} {jax.devices()[0].platform} device(s); "
+        f"replay {cfg.replay_capacity} transitions = {trainer.replay_bytes / 2**20:.0f} MiB on device; "
+        f"replay ratio {cfg.replay_ratio:.0f} sequence steps per env step"
+    )
+    ckpt = Checkpointer(logdir / "checkpoints", cfg.keep_checkpoints, cfg.checkpoint_replay)
+    t0 = time.time()
+    carry = trainer.shard(trainer.init(jax.random.PRNGKey(cfg.seed)))
+    if cfg.resume:
+        step, carry = ckpt.restore(carry)
+        log(f"resumed from checkpoint at {step} agent steps")
+    logdir.mkdir(parents=True, exist_ok=True)
+    (logdir / "config.json").write_text(cfg.to_json())
+    logger = outputs.MetricsLogger(logdir, cfg.tensorboard)
+    chunk = jax.jit(trainer.chunk, donate_argnums=0)
+    evaluate = jax.jit(trainer.evaluate)
+    steps_per_chunk = cfg.chunk_steps * cfg.num_envs
+    env_steps = int(carry.env_steps)
+    next_eval = (env_steps // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else None
+    next_ckpt = (env_steps // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+    last_eval = float("nan")
+    bar = None
+    if cfg.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.steps, initial=env_steps, unit="step", dynamic_ncols=True, file=sys.stdout)
+    compile_s = None
+
+    def do_eval(step):
+        nonlocal last_eval
+        t = time.time()
+        returns, recs = evaluate(carry, jax.random.fold_in(jax.random.PRNGKey(cfg.seed + 1), step))
+        returns = np.asarray(returns)
+        recs = jax.tree.map(np.asarray, recs)
+        last_eval = float(returns.mean())
+        logger.log(
+            step,
+            {
+                "eval/return_mean": returns.mean(),
+                "eval/return_std": returns.std(),
+                "eval/return_min": returns.min(),
+                "eval/return_max": returns.max(),
+                "perf/eval_seconds": time.time() - t,
+            },
+        )
+        outputs.plot_curves(logdir, f"{cfg.task} ({cfg.agent})")
+        if cfg.video:
+            (logdir / "videos").mkdir(exist_ok=True)
+            outputs.write_video(logdir / "videos" / f"eval_{step:09d}.mp4", recs["obs"], recs["recon"])
+        if cfg.rollouts:
+            (logdir / "rollouts").mkdir(exist_ok=True)
+            outputs.write_rollout(logdir / "rollouts" / f"eval_{step:09d}.npz", cfg.task, step, recs, returns)
+
+    while env_steps < cfg.steps:
+        t = time.time()
+        carry, summary = chunk(carry)
+        summary = jax.tree.map(float, summary)
+        dt = time.time() - t
+        if compile_s is None and not cfg.resume:
+            compile_s = dt
+        env_steps = int(carry.env_steps)
+        summary["perf/sps"] = steps_per_chunk / dt
+        summary["perf/chunk_seconds"] = dt
+        summary["train/replay_ratio"] = cfg.replay_ratio
+        logger.log(env_steps, summary)
+        if bar is not None:
+            bar.update(steps_per_chunk)
+            bar.set_postfix(
+                sps=f"{summary['perf/sps']:.0f}",
+                eval=f"{last_eval:.1f}",
+                wm=f"{summary.get('loss/world_model', 0):.1f}",
+                refresh=False,
+            )
+        if next_eval is not None and env_steps >= next_eval:
+            do_eval(env_steps)
+            next_eval += cfg.eval_every
+        if env_steps >= next_ckpt or env_steps >= cfg.steps:
+            ckpt.save(env_steps, carry)
+            next_ckpt += cfg.checkpoint_every
+    if not cfg.eval_every or not (logdir / "metrics.jsonl").exists() or np.isnan(last_eval):
+        do_eval(env_steps)
+    if ckpt.latest_step() != env_steps:
+        ckpt.save(env_steps, carry)
+    if bar is not None:
+        bar.close()
+    logger.close()
+    ckpt.close()
+    summary = {
+        "logdir": str(logdir),
+        "agent_steps": env_steps,
+        "last_eval_return": last_eval,
+        "wall_seconds": time.time() - t0,
+        "first_chunk_seconds": compile_s,
+        "updates": int(carry.agent.updates),
+        "updates_skipped": int(carry.agent.skipped),
+    }
+    _ = jnp  # keep the import for type users
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        cfg = resolve_config(args)
+    except BadInput as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    from elvis_mjx.checkpoint import CheckpointError
+
+    try:
+        summary = run(cfg)
+    except (CheckpointError, MemoryError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    logdir = summary["logdir"]
+    print(
+        f"done: {summary['agent_steps']} agent steps in {summary['wall_seconds']:.0f} s; "
+        f"last eval return {summary['last_eval_return']:.1f}"
+    )
+    print(f"outputs in {logdir}: config.json, metrics.jsonl, curves.png, tb/, videos/, rollouts/, checkpoints/")
+    print(f"view them: python -m viewer {logdir}")
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+    sys.exit(main())
