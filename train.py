@@ -125,7 +125,7 @@ def run(cfg, log=print) -> dict:
     )
     ckpt = Checkpointer(logdir / "checkpoints", cfg.keep_checkpoints, cfg.checkpoint_replay)
     t0 = time.time()
-    carry = trainer.shard(trainer.init(jax.random.PRNGKey(cfg.seed)))
+    carry = trainer.shard(jax.jit(trainer.init)(jax.random.PRNGKey(cfg.seed)))
     if cfg.resume:
         step, carry = ckpt.restore(carry)
         log(f"resumed from checkpoint at {step} agent steps")

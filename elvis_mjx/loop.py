@@ -102,6 +102,8 @@ class Trainer:
     evaluate: Callable
     shard: Callable
     replay_bytes: int
+    env: BatchedEnv  # the training envs (benchmarks time their step alone)
+    agent: object  # the learner (agent.Agent)
 
 
 def _env_sharding(mesh: Mesh, tree, axis: int):
@@ -307,6 +309,8 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             env_steps=rep,
             loop_steps=rep,
         )
-        return jax.device_put(carry, shardings)
+        # A jitted identity with out_shardings gives every leaf its own fresh buffer; device_put
+        # would keep leaves that alias one buffer (e.g. shared zeros), which donation rejects.
+        return jax.jit(lambda c: jax.tree.map(jnp.copy, c), out_shardings=shardings)(carry)
 
-    return Trainer(cfg, task, nets, plan_cfg, use_planner, mesh, init, chunk, evaluate, shard, nbytes)
+    return Trainer(cfg, task, nets, plan_cfg, use_planner, mesh, init, chunk, evaluate, shard, nbytes, env, agent)

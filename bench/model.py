@@ -1,0 +1,83 @@
+"""World-model + actor-critic update throughput at a preset's network sizes.
+
+    python bench/model.py                       # default sizes, batch 16 x 64, float32 and bfloat16
+    python bench/model.py --preset tiny --dtypes float32
+
+One "update" = world-model ELBO step + imagined actor-critic step (imagination from every posterior
+state of the batch) + slow-critic EMA, exactly `Agent.update`. `--updates` of them run in one
+jitted `lax.scan`; the table gives updates/s, replayed sequence steps/s (updates/s x B x T) and
+XLA's FLOP count per update.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from bench.common import print_table, save, timed  # noqa: E402
+from elvis_mjx.agent import make_agent  # noqa: E402
+from elvis_mjx.config import make_config  # noqa: E402
+from elvis_mjx.loop import model_configs  # noqa: E402
+
+
+def fake_batch(key, b, t, a):
+    k1, k2, k3 = jax.random.split(key, 3)
+    return {
+        "obs": jax.random.randint(k1, (b, t, 64, 64, 3), 0, 255).astype(jnp.uint8),
+        "action": jax.random.uniform(k2, (b, t, a), minval=-1, maxval=1),
+        "reward": jax.random.uniform(k3, (b, t)),
+        "cont": jnp.ones((b, t)),
+        "is_first": jnp.zeros((b, t), bool).at[:, 0].set(True),
+    }
+
+
+def measure(preset: str, dtype: str, b: int, t: int, updates: int, action_size: int = 6):
+    cfg = make_config(preset, dtype=dtype, batch_size=b, seq_len=t)
+    wm, ac, _, opt = model_configs(cfg, action_size)
+    agent = make_agent(wm, ac, opt)
+    state = jax.jit(agent.init)(jax.random.PRNGKey(0))
+    batch = fake_batch(jax.random.PRNGKey(1), b, t, action_size)
+
+    @jax.jit
+    def run(state, key):
+        def body(s, k):
+            return agent.update(s, batch, k)[0], None
+
+        return jax.lax.scan(body, state, jax.random.split(key, updates))[0].updates
+
+    c, sec, _ = timed(run, state, jax.random.PRNGKey(2))
+    one = jax.jit(agent.update).lower(state, batch, jax.random.PRNGKey(0)).compile()
+    cost = one.cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    flops = float((cost or {}).get("flops", float("nan")))
+    n_params = sum(x.size for x in jax.tree.leaves(state.params))
+    ups = updates / sec
+    return [preset, dtype, f"{b}x{t}", n_params, ups, ups * b * t, flops / 1e9, ups * flops / 1e12, c]
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", default="default")
+    p.add_argument("--dtypes", nargs="*", default=["float32", "bfloat16"])
+    p.add_argument("--batch", nargs="*", default=["16x64"], help="BxT shapes")
+    p.add_argument("--updates", type=int, default=20)
+    a = p.parse_args()
+    rows = []
+    for shape in a.batch:
+        b, t = (int(v) for v in shape.split("x"))
+        for dt in a.dtypes:
+            rows.append(measure(a.preset, dt, b, t, a.updates))
+            print(rows[-1], flush=True)
+    header = ["preset", "dtype", "batch", "params", "updates/s", "seq steps/s", "GFLOP/update", "TFLOP/s", "compile s"]
+    text = print_table("World model + actor-critic updates", header, rows)
+    save("model", text, rows, header)
+
+
+if __name__ == "__main__":
+    main()

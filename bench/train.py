@@ -1,0 +1,133 @@
+"""Agent env steps/s of the full training loop (one jitted chunk), with a breakdown and compile time.
+
+    python bench/train.py                                    # paper preset, 16 envs, cheetah_run
+    python bench/train.py --agents elvis dreamerv3 --ratios 512 2048
+    python bench/train.py --preset tiny --agents elvis --ratios 4 --chunk 10   # CPU smoke
+
+The replay ratio (replayed sequence steps per agent env step) sets updates per loop step:
+updates = ratio * num_envs / (batch * seq_len). A warm-up chunk fills the replay past one sequence
+(and compiles); the timed chunk then trains on every loop step. The breakdown times the chunk's
+three parts as separate jitted functions on the same state: acting (posterior + planner or actor),
+env step with pixels, and the update phase.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+import time
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from bench.common import print_table, save, timed  # noqa: E402
+from elvis_mjx import replay as RB  # noqa: E402
+from elvis_mjx.config import make_config  # noqa: E402
+from elvis_mjx.loop import make_trainer  # noqa: E402
+from elvis_mjx.policy import act  # noqa: E402
+
+
+def measure(preset, task, agent, ratio, num_envs, chunk, **kw):
+    base = make_config(preset, task=task, agent=agent, num_envs=num_envs)
+    upd = max(1, round(ratio * num_envs / (base.batch_size * base.seq_len)))
+    planner = "none" if agent == "dreamerv3" else base.planner
+    cfg = base.replace(
+        updates_per_train=upd,
+        train_every=1,
+        seed_steps=0,
+        chunk_steps=chunk,
+        replay_capacity=max(num_envs * (2 * chunk + base.seq_len + 1), num_envs * 256),
+        planner=planner,
+        **kw,
+    )
+    tr = make_trainer(cfg)
+    carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
+    # Warm-up: enough loop steps that the replay holds one sequence per env, plus compile.
+    warm_cfg_steps = max(chunk, cfg.seq_len + 1)
+    chunk_fn = jax.jit(tr.chunk, donate_argnums=0)
+    t = time.perf_counter()
+    for _ in range(-(-warm_cfg_steps // chunk)):
+        carry, s = chunk_fn(carry)
+    jax.block_until_ready(s)
+    compile_s = time.perf_counter() - t
+    t = time.perf_counter()
+    carry, s = chunk_fn(carry)
+    jax.block_until_ready(s)
+    sec = time.perf_counter() - t
+    sps = chunk * num_envs / sec
+    trained = float(s["train/update_phases"])
+
+    # Breakdown on the same state.
+    e = carry.env
+    params, norms = carry.agent.params, carry.agent.norms
+    k = jax.random.PRNGKey(3)
+    act_fn = jax.jit(
+        lambda a_state, obs, first, key: act(
+            tr.nets, tr.plan_cfg, tr.use_planner, params, norms, a_state, obs, first, key, 0.3, True
+        )[0]
+    )
+    _, t_act, _ = timed(act_fn, carry.act, e.obs, e.first, k)
+    env = tr.env
+    _, t_env, _ = timed(jax.jit(env.step), e, jnp.zeros((num_envs, tr.task.action_size)))
+    batch_keys = jax.random.split(k, upd)
+
+    @jax.jit
+    def updates(agent_state, replay):
+        def one(st, kk):
+            k1, k2 = jax.random.split(kk)
+            return tr.agent.update(st, RB.sample(replay, k1, cfg.batch_size, cfg.seq_len), k2)[0], None
+
+        return jax.lax.scan(one, agent_state, batch_keys)[0].updates
+
+    _, t_upd, _ = timed(updates, carry.agent, carry.replay)
+    per_step = sec / chunk
+    return [
+        agent,
+        task,
+        num_envs,
+        f"{cfg.replay_ratio:.0f} ({upd} x {cfg.batch_size}x{cfg.seq_len})",
+        sps,
+        f"{t_act / per_step:.0%}",
+        f"{t_env / per_step:.0%}",
+        f"{t_upd / per_step:.0%}",
+        compile_s,
+        f"{trained:.0f}/{chunk}",
+    ]
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", default="paper")
+    p.add_argument("--tasks", nargs="*", default=["cheetah_run"])
+    p.add_argument("--agents", nargs="*", default=["elvis", "dreamerv3"])
+    p.add_argument("--ratios", nargs="*", type=float, default=[512, 2048])
+    p.add_argument("--num-envs", type=int, default=16)
+    p.add_argument("--chunk", type=int, default=50, help="loop steps in the timed chunk")
+    a = p.parse_args()
+    rows = []
+    for task in a.tasks:
+        for agent in a.agents:
+            for ratio in a.ratios:
+                rows.append(measure(a.preset, task, agent, ratio, a.num_envs, a.chunk))
+                print(rows[-1], flush=True)
+    header = [
+        "agent",
+        "task",
+        "envs",
+        "replay ratio (updates x BxT per loop step)",
+        "env steps/s",
+        "acting",
+        "env+render",
+        "updates",
+        "warm-up+compile s",
+        "trained steps",
+    ]
+    text = print_table("Full training loop", header, rows)
+    save("train", text, rows, header)
+
+
+if __name__ == "__main__":
+    main()

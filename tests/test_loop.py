@@ -1,0 +1,219 @@
+"""The training loop end to end on the tiny preset: outputs, resume equality, NaN guard, bad input.
+
+Every run here uses the same tiny config (`TINY`), so XLA's persistent compilation cache (a
+session-wide temp folder) compiles the chunk once and later runs, in-process or in subprocesses,
+reuse it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import cv2
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import train  # noqa: E402
+from elvis_mjx.config import make_config  # noqa: E402
+from elvis_mjx.outputs import read_metrics  # noqa: E402
+
+TASK = "cartpole_balance"
+# 4 envs x 25 loop steps = 100 agent steps per chunk; episodes of 25 steps; learning after 50.
+TINY = [
+    "--preset=tiny",
+    f"--task={TASK}",
+    "--num-envs=4",
+    "--chunk-steps=25",
+    "--episode-length=25",
+    "--seed-steps=50",
+    "--eval-every=200",
+    "--checkpoint-every=100",
+    "--eval-episodes=2",
+    "--progress=false",
+]
+
+
+@pytest.fixture(scope="session")
+def cache_env(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("xla_cache")
+    jax.config.update("jax_compilation_cache_dir", str(cache))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    env = dict(os.environ)
+    env.update(
+        JAX_COMPILATION_CACHE_DIR=str(cache),
+        JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+        JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
+        JAX_PLATFORMS="cpu",
+        PYTHONPATH=str(ROOT),
+    )
+    return env
+
+
+def _train(args: list[str]) -> int:
+    return train.main(TINY + args)
+
+
+def _cli(args: list[str], env: dict, timeout: int = 600) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), *TINY, *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+    )
+
+
+@pytest.fixture(scope="session")
+def full_run(tmp_path_factory, cache_env):
+    """200 agent steps in one go: the reference for resume equality and the outputs check."""
+    logdir = tmp_path_factory.mktemp("runs") / "full"
+    assert _train([f"--logdir={logdir}", "--steps=200"]) == 0
+    return logdir
+
+
+def _learning_rows(logdir):
+    """Metrics that depend only on the run's state (not on wall time)."""
+    out = {}
+    for r in read_metrics(logdir / "metrics.jsonl"):
+        keys = [k for k in r if k.startswith(("train/", "loss/", "eval/return"))]
+        if keys:
+            out.setdefault(r["step"], {}).update({k: r[k] for k in keys})
+    return out
+
+
+def test_outputs_exist_and_parse(full_run):
+    cfg = json.loads((full_run / "config.json").read_text())
+    assert cfg["task"] == TASK and cfg["num_envs"] == 4
+    rows = read_metrics(full_run / "metrics.jsonl")
+    keys = set().union(*rows)
+    for prefix in ("train/", "eval/", "loss/", "perf/"):
+        assert any(k.startswith(prefix) for k in keys), prefix
+    assert rows[-1]["step"] == 200
+    assert any("eval/return_mean" in r for r in rows)
+    # Learning happened: updates ran after the seed phase and their losses are finite.
+    assert any(r.get("train/update_phases", 0) > 0 for r in rows)
+    assert all(np.isfinite(r["loss/world_model"]) for r in rows if r.get("train/update_phases", 0) > 0)
+    img = cv2.imread(str(full_run / "curves.png"))
+    assert img is not None and img.shape[0] > 100 and img.std() > 1
+    videos = sorted((full_run / "videos").glob("*.mp4"))
+    assert videos
+    cap = cv2.VideoCapture(str(videos[-1]))
+    frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, frame = cap.read()
+    assert ok and frames == 25 and frame.shape[1] == 2 * frame.shape[0]  # obs | reconstruction
+    rollouts = sorted((full_run / "rollouts").glob("*.npz"))
+    assert rollouts
+    with np.load(rollouts[-1]) as r:
+        assert r["qpos"].shape[0] == 25 and r["mean"].shape[1:3] == (3, 8)  # [T, M, H, A]
+        assert r["imagined"].shape[1:] == (8, 64, 64, 3)
+        assert np.all((r["best_mode"] >= 0) & (r["best_mode"] < 3))
+    ckpts = sorted(p.name for p in (full_run / "checkpoints").iterdir() if p.name.isdigit())
+    assert ckpts[-1] == "200"
+
+
+def test_resume_reproduces_the_uninterrupted_run(full_run, tmp_path):
+    logdir = tmp_path / "split"
+    assert _train([f"--logdir={logdir}", "--steps=100"]) == 0
+    assert _train([f"--logdir={logdir}", "--steps=200", "--resume"]) == 0
+    full, split = _learning_rows(full_run), _learning_rows(logdir)
+    assert 200 in full and 200 in split
+    for k, v in full[200].items():
+        assert split[200][k] == pytest.approx(v, rel=1e-6, abs=1e-6), k
+
+
+def test_nonfinite_update_is_skipped_and_counted(cache_env):
+    from elvis_mjx.loop import make_trainer
+
+    cfg = make_config("tiny", task=TASK, num_envs=4, chunk_steps=25, episode_length=25, seed_steps=0)
+    tr = make_trainer(cfg)
+    carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
+    chunk = jax.jit(tr.chunk, donate_argnums=0)
+    carry, _ = chunk(carry)  # fills 25 rows per env (>= seq_len 16), trains on the last steps
+    before = jax.tree.map(np.asarray, carry.agent.params)
+    # Poison every stored reward: every sampled batch now has a NaN reward target.
+    data = dict(carry.replay.data)
+    data["reward"] = jnp.full_like(data["reward"], jnp.nan)
+    carry = carry.replace(replay=carry.replay.replace(data=data))
+    skipped0 = int(carry.agent.skipped)
+    carry, summary = chunk(carry)
+    assert int(carry.agent.skipped) > skipped0
+    assert float(summary["train/updates_skipped_total"]) == int(carry.agent.skipped)
+    after = jax.tree.map(np.asarray, carry.agent.params)
+    assert all(np.isfinite(x).all() for x in jax.tree.leaves(after))
+    # Every update in that chunk was skipped, so the parameters did not move.
+    for a, b in zip(jax.tree.leaves(before), jax.tree.leaves(after), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def _digest(folder: pathlib.Path) -> dict:
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() for p in folder.rglob("*") if p.is_file()
+    }
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--task=cheetah_sprint"], "unknown task"),
+        (["--num-envs=0"], "num_envs must be positive"),
+        (["--steps=0"], "steps must be >= 1"),
+        (["--preset=huge"], "invalid choice"),
+        (["--modes=-1"], "modes must be >= 1"),
+    ],
+)
+def test_bad_input_exits_2(args, message, cache_env, tmp_path):
+    r = _cli([f"--logdir={tmp_path / 'x'}", *args], cache_env, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert message in r.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_bad_resume_exits_2_and_touches_nothing(full_run, cache_env, tmp_path):
+    import shutil
+
+    run = tmp_path / "copy"
+    shutil.copytree(full_run, run)
+    before = _digest(run)
+    # A resume whose config does not match the run.
+    r = _cli([f"--logdir={run}", "--resume", "--num-envs=8"], cache_env, timeout=120)
+    assert r.returncode == 2 and "does not match" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    # A fresh run into a folder that holds one.
+    r = _cli([f"--logdir={run}"], cache_env, timeout=120)
+    assert r.returncode == 2 and "already holds a run" in r.stderr, r.stderr
+    # No run to resume.
+    r = _cli([f"--logdir={tmp_path / 'empty'}", "--resume"], cache_env, timeout=120)
+    assert r.returncode == 2 and "no run" in r.stderr, r.stderr
+    assert _digest(run) == before
+    # A corrupt checkpoint: truncate every array file of the latest one.
+    latest = run / "checkpoints" / "200"
+    for p in latest.rglob("*"):
+        if p.is_file() and p.stat().st_size > 64 and "metadata" not in p.name:
+            p.write_bytes(p.read_bytes()[:32])
+    before = _digest(run)
+    r = _cli([f"--logdir={run}", "--resume", "--steps=300"], cache_env)
+    assert r.returncode == 2 and "corrupt" in r.stderr, r.stderr[-2000:]
+    assert _digest(run) == before
+
+
+def test_two_forced_cpu_devices(cache_env, tmp_path):
+    env = dict(cache_env, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    r = _cli([f"--logdir={tmp_path / 'odd'}", "--num-envs=3"], env, timeout=120)
+    assert r.returncode == 2 and "not divisible" in r.stderr, r.stderr
+    r = _cli([f"--logdir={tmp_path / 'two'}", "--steps=100", "--video=false"], env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "on 2 cpu device(s)" in r.stdout
+    rows = read_metrics(tmp_path / "two" / "metrics.jsonl")
+    assert rows and rows[-1]["step"] == 100 and "eval/return_mean" in rows[-1]
