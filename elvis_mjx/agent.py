@@ -123,7 +123,7 @@ def make_agent(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig, opt_cfg: 
         )
         metrics = {**wm_metrics, **aux["metrics"], **c_metrics}
         metrics["train/update_skipped"] = (~finite).astype(jnp.float32)
-        metrics["train/grad_norm_wm"] = optax.global_norm(wm_grads)
+        metrics["train/grad_norm_wm"] = optax.tree.norm(wm_grads)
         return new_state, metrics
 
     return Agent(nets, optims, init, update)

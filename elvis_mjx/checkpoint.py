@@ -51,7 +51,9 @@ class Checkpointer:
             flat = self.manager.restore(step, args=ocp.args.StandardRestore(abstract))
             for k, v in target.items():
                 if flat[k].shape != v.shape or flat[k].dtype != v.dtype:
-                    raise ValueError(f"{k}: checkpoint has {flat[k].dtype}{list(flat[k].shape)}, run needs {v.dtype}{list(v.shape)}")
+                    raise ValueError(
+                        f"{k}: checkpoint has {flat[k].dtype}{list(flat[k].shape)}, run needs {v.dtype}{list(v.shape)}"
+                    )
         except Exception as err:  # noqa: BLE001 - orbax raises many types for bad files
             first = (str(err).splitlines() or [""])[0][:200]
             raise CheckpointError(
