@@ -149,7 +149,7 @@ def run(cfg, log=print) -> dict:
     def do_eval(step):
         nonlocal last_eval
         t = time.time()
-        returns, recs = evaluate(carry, jax.random.fold_in(jax.random.PRNGKey(cfg.seed + 1), step))
+        returns, recs, extra = evaluate(carry, jax.random.fold_in(jax.random.PRNGKey(cfg.seed + 1), step))
         returns = np.asarray(returns)
         recs = jax.tree.map(np.asarray, recs)
         last_eval = float(returns.mean())
@@ -161,6 +161,7 @@ def run(cfg, log=print) -> dict:
                 "eval/return_min": returns.min(),
                 "eval/return_max": returns.max(),
                 "perf/eval_seconds": time.time() - t,
+                **{f"eval/{k}": float(np.mean(v)) for k, v in extra.items()},
             },
         )
         outputs.plot_curves(logdir, f"{cfg.task} ({cfg.agent})")

@@ -28,7 +28,7 @@ class Config:
     chunk_steps: int = _f(500, "loop steps (per env) per jitted training chunk; logging happens between chunks")
     # -- env
     action_repeat: int = _f(2, "control steps per agent step")
-    episode_length: int = _f(500, "agent steps per episode")
+    episode_length: int = _f(0, "agent steps per episode (0 = the task's own: 500 for DMC, 150 for sand_spray)")
     frame_dropout: float = _f(0.0, "probability that an observation frame is blanked")
     # -- replay and training schedule
     replay_capacity: int = _f(1_000_000, "replay capacity in transitions (all envs together)")
@@ -103,7 +103,6 @@ class Config:
             "batch_size",
             "seq_len",
             "train_every",
-            "episode_length",
             "action_repeat",
             "horizon",
             "modes",
@@ -115,6 +114,8 @@ class Config:
         ):
             if getattr(self, name) < 1:
                 errors.append(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.episode_length < 0:
+            errors.append(f"episode_length must be >= 0 (0 = the task's own), got {self.episode_length}")
         if self.updates_per_train < 0 or self.seed_steps < 0:
             errors.append("updates_per_train and seed_steps must be >= 0")
         if self.replay_capacity < self.num_envs * (self.seq_len + 1):

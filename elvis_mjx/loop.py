@@ -119,26 +119,25 @@ def _env_sharding(mesh: Mesh, tree, axis: int):
     return jax.tree.map(spec, tree)
 
 
+def make_task(cfg: Config) -> tasks.Task:
+    """The run's task: the config's action repeat and frame dropout; its episode length if set."""
+    overrides = dict(action_repeat=cfg.action_repeat, frame_dropout=cfg.frame_dropout)
+    if cfg.episode_length:
+        overrides["episode_length"] = cfg.episode_length
+    return tasks.make(cfg.task, **overrides)
+
+
 def make_trainer(cfg: Config, devices=None) -> Trainer:
     devices = devices or jax.local_devices()
     if cfg.num_envs % len(devices):
         raise ValueError(f"num_envs={cfg.num_envs} is not divisible by the {len(devices)} local devices")
     mesh = Mesh(np.asarray(devices), ("data",))
-    task = tasks.make(
-        cfg.task, action_repeat=cfg.action_repeat, episode_length=cfg.episode_length, frame_dropout=cfg.frame_dropout
-    )
+    task = make_task(cfg)
     if task.config.obs_type != "pixels":
         raise ValueError("training needs pixel observations")
     env = BatchedEnv(task, cfg.num_envs)
-    eval_env = BatchedEnv(
-        tasks.make(
-            cfg.task,
-            action_repeat=cfg.action_repeat,
-            episode_length=cfg.episode_length,
-            frame_dropout=cfg.frame_dropout,
-        ),
-        cfg.eval_episodes,
-    )
+    eval_env = BatchedEnv(make_task(cfg), cfg.eval_episodes)
+    episode_length = task.episode_length
     wm_cfg, ac_cfg, plan_cfg, opt_cfg = model_configs(cfg, task.action_size)
     agent = make_agent(wm_cfg, ac_cfg, opt_cfg)
     nets = agent.nets
@@ -284,6 +283,8 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
                 "reward": e.reward[0],
                 "action": action[0],
             }
+            if hasattr(e.data, "height"):  # sand_spray: the heightmap for the viewer
+                rec["height"] = e.data.height[0]
             if use_planner:
                 rec.update({k: v[0] for k, v in info.items()})
                 best = info["mean"][0, info["best_mode"][0]]
@@ -294,8 +295,10 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             e_new = eval_env.step(e, action)
             return (e_new, a_new), rec
 
-        (e_end, _), recs = jax.lax.scan(step, (e0, a0), jax.random.split(key, cfg.episode_length))
-        return e_end.metrics["episode_return"], recs
+        (e_end, _), recs = jax.lax.scan(step, (e0, a0), jax.random.split(key, episode_length))
+        # Task-specific episode-end metrics (sand_spray's surface quality) ride along.
+        extra = {k: v for k, v in e_end.metrics.items() if k.startswith("r_")}
+        return e_end.metrics["episode_return"], recs, extra
 
     def shard(carry: TrainCarry) -> TrainCarry:
         """Places the carry on the mesh: env axes split over devices, the rest replicated."""
