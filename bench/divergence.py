@@ -58,7 +58,13 @@ def main():
     for name in a.tasks or tasks.DMC_TASKS:
         rows.append(divergence(name))
         print(rows[-1], flush=True)
-    header = ["task", "max |qpos diff| over 100 agent steps", "first step > 1e-3", "return (ours)", "return (dm_control)"]
+    header = [
+        "task",
+        "max |qpos diff| over 100 agent steps",
+        "first step > 1e-3",
+        "return (ours)",
+        "return (dm_control)",
+    ]
     text = print_table("MJX vs dm_control divergence (same state, same actions)", header, rows)
     save("divergence", text, rows, header)
 

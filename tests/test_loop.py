@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import pathlib
 import subprocess
 import sys
@@ -23,45 +22,9 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import train  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.outputs import read_metrics  # noqa: E402
-
-TASK = "cartpole_balance"
-# 4 envs x 25 loop steps = 100 agent steps per chunk; episodes of 25 steps; learning after 50.
-TINY = [
-    "--preset=tiny",
-    f"--task={TASK}",
-    "--num-envs=4",
-    "--chunk-steps=25",
-    "--episode-length=25",
-    "--seed-steps=50",
-    "--eval-every=200",
-    "--checkpoint-every=100",
-    "--eval-episodes=2",
-    "--progress=false",
-]
-
-
-@pytest.fixture(scope="session")
-def cache_env(tmp_path_factory):
-    cache = tmp_path_factory.mktemp("xla_cache")
-    jax.config.update("jax_compilation_cache_dir", str(cache))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    env = dict(os.environ)
-    env.update(
-        JAX_COMPILATION_CACHE_DIR=str(cache),
-        JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
-        JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
-        JAX_PLATFORMS="cpu",
-        PYTHONPATH=str(ROOT),
-    )
-    return env
-
-
-def _train(args: list[str]) -> int:
-    return train.main(TINY + args)
+from tests.conftest import TASK, TINY, run_train  # noqa: E402
 
 
 def _cli(args: list[str], env: dict, timeout: int = 600) -> subprocess.CompletedProcess:
@@ -73,14 +36,6 @@ def _cli(args: list[str], env: dict, timeout: int = 600) -> subprocess.Completed
         timeout=timeout,
         cwd=ROOT,
     )
-
-
-@pytest.fixture(scope="session")
-def full_run(tmp_path_factory, cache_env):
-    """200 agent steps in one go: the reference for resume equality and the outputs check."""
-    logdir = tmp_path_factory.mktemp("runs") / "full"
-    assert _train([f"--logdir={logdir}", "--steps=200"]) == 0
-    return logdir
 
 
 def _learning_rows(logdir):
@@ -125,8 +80,8 @@ def test_outputs_exist_and_parse(full_run):
 
 def test_resume_reproduces_the_uninterrupted_run(full_run, tmp_path):
     logdir = tmp_path / "split"
-    assert _train([f"--logdir={logdir}", "--steps=100"]) == 0
-    assert _train([f"--logdir={logdir}", "--steps=200", "--resume"]) == 0
+    assert run_train([f"--logdir={logdir}", "--steps=100"]) == 0
+    assert run_train([f"--logdir={logdir}", "--steps=200", "--resume"]) == 0
     full, split = _learning_rows(full_run), _learning_rows(logdir)
     assert 200 in full and 200 in split
     for k, v in full[200].items():

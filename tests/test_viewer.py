@@ -1,0 +1,105 @@
+"""The viewer over a tiny run's outputs, in a real headless Chromium (Debian's, driven by Playwright).
+
+Set ELVIS_DOCS_SCREENSHOT=PATH to also save the screenshot (the README's picture comes from here).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def _wait(cond, timeout=30.0, what="condition"):
+    t = time.time()
+    while time.time() - t < timeout:
+        if cond():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture
+def viewer(full_run):
+    from viewer.app import Viewer
+
+    v = Viewer(full_run, port=0)
+    yield v
+    v.close()
+
+
+def test_viewer_reports_a_missing_run_and_keeps_serving(tmp_path):
+    from viewer.app import Viewer
+
+    v = Viewer(tmp_path / "missing", port=0)
+    try:
+        assert "does not exist" in v.status.content
+        (tmp_path / "missing").mkdir()
+        (tmp_path / "missing" / "config.json").write_text("{not json")
+        v.reload()
+        assert "unreadable" in v.status.content
+    finally:
+        v.close()
+
+
+def test_viewer_scene_modes_and_corrupt_rollout(viewer, full_run, tmp_path):
+    assert len(viewer.geom_handles) >= 4  # cartpole: floor, rails, cart, pole, ...
+    assert len(viewer.mode_handles) == 3  # tiny preset: 3 modes, one path each
+    before = {k: np.array(h.position) for k, h in viewer.geom_handles.items()}
+    viewer.show_step(20)
+    after = {k: np.array(h.position) for k, h in viewer.geom_handles.items()}
+    assert any(not np.allclose(before[k], after[k]) for k in before)
+    # A corrupt rollout is reported; the previous episode stays usable.
+    bad = full_run / "rollouts" / "eval_999999999.npz"
+    bad.write_bytes(b"not an npz")
+    try:
+        viewer.reload()
+        viewer.episode.value = bad.stem
+        viewer._load_episode()
+        assert "unreadable" in viewer.status.content and viewer.rollout is None
+    finally:
+        bad.unlink()
+    viewer.reload()
+    assert viewer.rollout is not None and viewer.episode.value != bad.stem
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (.ci/run installs it)")
+def test_viewer_in_headless_chromium(viewer, tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(
+            executable_path=CHROMIUM, headless=True, args=["--no-sandbox", "--enable-unsafe-swiftshader"]
+        )
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(viewer.url)
+        _wait(lambda: len(viewer.server.get_clients()) > 0, what="the browser's websocket")
+        page.wait_for_selector("canvas", timeout=30_000)
+        # Geom and mode nodes exist in the scene the client received.
+        assert any(name.startswith("/geoms/") for name in viewer.server.scene._handle_from_node_name)
+        assert sum(name.startswith("/modes/") for name in viewer.server.scene._handle_from_node_name) == 3
+        # Move the timeline from the page: focus the step slider, press End.
+        before = {k: np.array(h.position) for k, h in viewer.geom_handles.items()}
+        step0 = viewer.step
+        slider = page.get_by_role("slider").first
+        slider.focus()
+        slider.press("End")
+        _wait(lambda: viewer.step != step0, what="the slider to move the timeline")
+        after = {k: np.array(h.position) for k, h in viewer.geom_handles.items()}
+        assert any(not np.allclose(before[k], after[k]) for k in before)
+        time.sleep(1.5)  # let the client draw the new poses
+        shot = tmp_path / "viewer.png"
+        page.screenshot(path=str(shot))
+        browser.close()
+    img = cv2.imread(str(shot))
+    assert img is not None and img.shape[:2] == (800, 1280)
+    # Not blank: many distinct colours and real contrast.
+    assert img.std() > 10 and len(np.unique(img.reshape(-1, 3), axis=0)) > 200
+    if os.environ.get("ELVIS_DOCS_SCREENSHOT"):
+        shutil.copyfile(shot, os.environ["ELVIS_DOCS_SCREENSHOT"])

@@ -1,0 +1,360 @@
+"""The viser app: one run directory, its eval rollouts, the planner's modes, images and curves.
+
+    v = Viewer("runs/default", host="127.0.0.1", port=8080)   # starts serving at once
+
+Layout of the page:
+  scene      the task's geoms posed from the rollout's qpos (sand_spray: the heightmap as a surface
+             and the nozzle); per planner mode, a path: the mode's mean action sequence replayed in
+             the simulator from the current state (colour per mode, width by score rank, the chosen
+             mode white and thickest); optionally the planner's top samples as thin grey paths.
+  Run        status (errors with missing or corrupt files appear here and in the terminal), the
+             episode picker (one per eval), reload, and export of the episode as a .viser recording.
+  Timeline   step slider, play/pause, playback speed.
+  Planner    one bar per mode (score, normalised over the modes), the chosen mode, the action.
+  Images     the 64x64 observation beside the world model's reconstruction; the decoded imagined
+             frames of the chosen mode's plan.
+  Curves     eval return and training episode return vs agent steps (uplot), re-read from
+             metrics.jsonl every 2 s when it changed: reading the file never blocks train.py.
+The viewer only reads files; a broken file is reported and the server keeps running.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import shutil
+import socket
+import threading
+import time
+import traceback
+
+import numpy as np
+import viser
+
+from viewer import scene as S
+
+MODE_COLOURS = [
+    (230, 25, 75),
+    (60, 180, 75),
+    (255, 225, 25),
+    (0, 130, 200),
+    (245, 130, 48),
+    (145, 30, 180),
+    (70, 240, 240),
+    (240, 50, 230),
+    (210, 245, 60),
+    (250, 190, 212),
+]
+
+
+def free_port(host: str) -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+class Viewer:
+    def __init__(self, run_dir: str | pathlib.Path, host: str = "127.0.0.1", port: int = 8080):
+        self.run_dir = pathlib.Path(run_dir)
+        self.port = port or free_port(host)
+        self.url = f"http://{host}:{self.port}"
+        self.server = viser.ViserServer(host=host, port=self.port, verbose=False)
+        self.lock = threading.RLock()
+        self.task = None
+        self.kin: S.Kinematics | None = None
+        self.geoms: list[S.GeomMesh] = []
+        self.geom_handles: dict[int, object] = {}
+        self.mode_handles: dict[int, object] = {}
+        self.sample_handles: list = []
+        self.rollout: dict | None = None
+        self.step = 0
+        self._stop = threading.Event()
+        self._metrics_mtime = 0.0
+        self._build_gui()
+        self.reload()
+        self._threads = [
+            threading.Thread(target=self._play_loop, daemon=True),
+            threading.Thread(target=self._poll_loop, daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    # ------------------------------------------------------------------ GUI
+    def _build_gui(self):
+        gui = self.server.gui
+        with gui.add_folder("Run"):
+            self.status = gui.add_markdown(f"**run** `{self.run_dir}`")
+            self.episode = gui.add_dropdown("Episode", options=("(none)",), initial_value="(none)")
+            self.reload_button = gui.add_button("Reload run")
+            self.export_button = gui.add_button("Export episode (.viser)")
+        with gui.add_folder("Timeline"):
+            self.slider = gui.add_slider("Step", min=0, max=1, step=1, initial_value=0)
+            self.playing = gui.add_checkbox("Play", initial_value=False)
+            self.speed = gui.add_slider("Steps / s", min=1, max=60, step=1, initial_value=10)
+        with gui.add_folder("Planner"):
+            self.show_modes = gui.add_checkbox("Show modes", initial_value=True)
+            self.show_samples = gui.add_checkbox("Show top samples", initial_value=False)
+            self.plan_text = gui.add_markdown("")
+            self.bars = [gui.add_progress_bar(0.0, visible=False) for _ in MODE_COLOURS]
+        with gui.add_folder("Images"):
+            blank = np.zeros((64, 128, 3), np.uint8)
+            self.obs_image = gui.add_image(blank, label="observation | reconstruction")
+            self.imag_image = gui.add_image(np.zeros((64, 64, 3), np.uint8), label="imagined (chosen mode)")
+        with gui.add_folder("Curves"):
+            self.curves = gui.add_uplot(
+                data=(np.zeros(1), np.zeros(1), np.zeros(1)),
+                series=(
+                    {"label": "agent steps"},
+                    {"label": "eval return", "stroke": "red", "width": 2},
+                    {"label": "train episode return", "stroke": "blue", "width": 1},
+                ),
+                title="returns",
+                aspect=1.5,
+            )
+
+        self.episode.on_update(lambda _: self._load_episode())
+        self.reload_button.on_click(lambda _: self.reload())
+        self.export_button.on_click(lambda _: self.export())
+        self.slider.on_update(lambda _: self.show_step(int(self.slider.value)))
+        self.show_modes.on_update(lambda _: self.show_step(self.step))
+        self.show_samples.on_update(lambda _: self.show_step(self.step))
+
+    def _report(self, message: str):
+        print(f"viewer: {message}", flush=True)
+        self.status.content = f"**run** `{self.run_dir}`\n\n**error:** {message}"
+
+    # ------------------------------------------------------------------ loading
+    def reload(self):
+        """(Re)reads config.json and the list of rollouts; errors go to the page and terminal."""
+        with self.lock:
+            cfg_path = self.run_dir / "config.json"
+            if not self.run_dir.is_dir():
+                return self._report(f"run directory {self.run_dir} does not exist")
+            try:
+                cfg = json.loads(cfg_path.read_text())
+                task_name = cfg["task"]
+            except (OSError, ValueError, KeyError) as err:
+                return self._report(f"{cfg_path} is missing or unreadable ({type(err).__name__}: {err})")
+            if self.task is None or self.task.task_name != task_name:
+                try:
+                    self._build_scene(task_name, cfg)
+                except Exception as err:  # noqa: BLE001 - report anything, keep serving
+                    return self._report(f"cannot build the scene for {task_name!r}: {err}")
+            files = sorted((self.run_dir / "rollouts").glob("eval_*.npz"))
+            names = tuple(p.stem for p in files) or ("(none)",)
+            self.episode.options = names
+            if self.episode.value not in names:
+                self.episode.value = names[-1]
+            self.status.content = f"**run** `{self.run_dir}` · task `{task_name}` · {len(files)} eval rollouts"
+            self._load_episode()
+
+    def _build_scene(self, task_name: str, cfg: dict):
+        import tasks
+
+        overrides = {"action_repeat": cfg.get("action_repeat", 2)}
+        if task_name == "sand_spray":
+            self.task = tasks.make(task_name, **overrides)
+            self.kin, self.geoms = None, []
+        else:
+            self.task = tasks.make(task_name, obs_type="state", **overrides)
+            self.kin = S.Kinematics(self.task.mj_model, self.task.action_repeat * self.task.n_sub_steps)
+            self.geoms = S.geom_meshes(self.task.mj_model)
+        # Look at the tracked body from the front-left, as the DMC cameras roughly do.
+        centre = np.zeros(3) if self.kin is None else self.kin.poses(self.task.mj_model.qpos0)[0].mean(0)
+        self.server.initial_camera.look_at = tuple(centre)
+        self.server.initial_camera.position = tuple(centre + np.array([0.6, -2.5, 1.2]))
+        for h in self.geom_handles.values():
+            h.remove()
+        self.geom_handles = {}
+        for gm in self.geoms:
+            self.geom_handles[gm.geom] = self.server.scene.add_mesh_simple(
+                f"/geoms/{gm.name}",
+                gm.vertices,
+                gm.faces,
+                color=gm.rgb,
+                opacity=gm.opacity if gm.opacity < 1 else None,
+            )
+        if task_name == "sand_spray":
+            c = self.task.config
+            self.nozzle = self.server.scene.add_icosphere("/geoms/nozzle", radius=0.03, color=(40, 40, 40))
+            self.geom_handles[-1] = self.nozzle
+            self.server.scene.add_grid("/panel_outline", width=c.panel_size, height=c.panel_size, cell_size=0.125)
+
+    def _load_episode(self):
+        with self.lock:
+            name = self.episode.value
+            path = self.run_dir / "rollouts" / f"{name}.npz"
+            if name == "(none)":
+                self.rollout = None
+                return
+            try:
+                with np.load(path) as f:
+                    ro = {k: f[k] for k in f.files}
+                for key in ("qpos", "obs", "recon"):
+                    if key not in ro:
+                        raise KeyError(f"no '{key}' array")
+            except Exception as err:  # noqa: BLE001 - a half-written or foreign file
+                self.rollout = None
+                return self._report(f"rollout {path} is unreadable ({type(err).__name__}: {err})")
+            self.rollout = ro
+            n = ro["qpos"].shape[0]
+            self.slider.max = max(n - 1, 1)
+            self.slider.value = min(int(self.slider.value), n - 1)
+            self.show_step(int(self.slider.value))
+
+    # ------------------------------------------------------------------ drawing
+    def show_step(self, t: int):
+        with self.lock:
+            ro = self.rollout
+            if ro is None:
+                return
+            t = int(np.clip(t, 0, ro["qpos"].shape[0] - 1))
+            self.step = t
+            try:
+                self._draw_bodies(ro, t)
+                self._draw_modes(ro, t)
+                self._draw_images(ro, t)
+            except Exception as err:  # noqa: BLE001
+                self._report(f"cannot draw step {t}: {err}\n{traceback.format_exc(limit=2)}")
+
+    def _draw_bodies(self, ro, t):
+        if self.kin is not None:
+            pos, quat = self.kin.poses(ro["qpos"][t])
+            for gm in self.geoms:
+                h = self.geom_handles[gm.geom]
+                h.position, h.wxyz = pos[gm.geom], quat[gm.geom]
+        elif "height" in ro:
+            c = self.task.config
+            verts, faces = S.heightmap_mesh(ro["height"][t], c.panel_size, z_scale=5.0)
+            self.geom_handles[-2] = self.server.scene.add_mesh_simple(
+                "/geoms/heightmap", verts, faces, color=(194, 160, 110), flat_shading=False
+            )
+            self.nozzle.position = (float(ro["qpos"][t][0]), float(ro["qpos"][t][1]), 0.3)
+
+    def _path(self, ro, t, actions) -> np.ndarray:
+        if self.kin is not None:
+            return self.kin.replay(ro["qpos"][t], ro["qvel"][t], actions)
+        xy = S.spray_replay(self.task, ro["qpos"][t], ro["qvel"][t], actions)
+        return np.concatenate([xy, np.full((xy.shape[0], 1), 0.3)], 1)
+
+    def _draw_modes(self, ro, t):
+        for h in list(self.mode_handles.values()) + self.sample_handles:
+            h.remove()
+        self.mode_handles, self.sample_handles = {}, []
+        if "mean" not in ro:
+            self.plan_text.content = "no planner in this run (actor only)"
+            for b in self.bars:
+                b.visible = False
+            return
+        means, scores, best = ro["mean"][t], ro["mode_scores"][t], int(ro["best_mode"][t])
+        m = means.shape[0]
+        rank = np.argsort(np.argsort(-scores))  # 0 = best score
+        lo, hi = float(scores.min()), float(scores.max())
+        for i in range(m):
+            if not self.show_modes.value:
+                break
+            pts = self._path(ro, t, means[i])
+            chosen = i == best
+            self.mode_handles[i] = self.server.scene.add_spline_catmull_rom(
+                f"/modes/mode_{i}",
+                pts,
+                color=(255, 255, 255) if chosen else MODE_COLOURS[i % len(MODE_COLOURS)],
+                thickness=8.0 if chosen else 2.0 + 4.0 * (1 - rank[i] / max(m - 1, 1)),
+                thickness_units="screen",
+            )
+        if self.show_samples.value and "top_samples" in ro:
+            for j, seq in enumerate(ro["top_samples"][t]):
+                pts = self._path(ro, t, seq)
+                self.sample_handles.append(
+                    self.server.scene.add_spline_catmull_rom(
+                        f"/samples/s{j}", pts, color=(150, 150, 150), thickness=1.0, thickness_units="screen"
+                    )
+                )
+        for i, b in enumerate(self.bars):
+            b.visible = i < m
+            if i < m:
+                b.value = 100.0 * (scores[i] - lo) / (hi - lo) if hi > lo else 100.0
+                b.color = "gray" if i != best else "green"
+        lines = [f"step {t}: chosen mode **{best}** (score {scores[best]:.4g})"]
+        lines += [f"mode {i}: {s:.4g}" for i, s in enumerate(scores)]
+        lines.append(f"action {np.array2string(ro['action'][t], precision=2)}")
+        self.plan_text.content = "  \n".join(lines)
+
+    def _draw_images(self, ro, t):
+        pair = np.concatenate([ro["obs"][t], ro["recon"][t]], 1)
+        self.obs_image.image = np.repeat(np.repeat(pair, 3, 0), 3, 1)
+        if "imagined" in ro:
+            frames = ro["imagined"][t][:8]
+            self.imag_image.image = np.concatenate(list(frames), 1)
+
+    # ------------------------------------------------------------------ curves, playback
+    def refresh_curves(self):
+        path = self.run_dir / "metrics.jsonl"
+        try:
+            mtime = path.stat().st_mtime
+        except OSError:
+            return
+        if mtime == self._metrics_mtime:
+            return
+        self._metrics_mtime = mtime
+        from elvis_mjx.outputs import read_metrics
+
+        rows = read_metrics(path)
+        steps = sorted({r["step"] for r in rows})
+        if not steps:
+            return
+        ev = {r["step"]: r["eval/return_mean"] for r in rows if "eval/return_mean" in r}
+        tr = {r["step"]: r["train/episode_return"] for r in rows if r.get("train/episodes", 0) > 0}
+        x = np.asarray(steps, float)
+        y1 = np.asarray([ev.get(s, np.nan) for s in steps])
+        y2 = np.asarray([tr.get(s, np.nan) for s in steps])
+        self.curves.data = (x, y1, y2)
+
+    def _poll_loop(self):
+        while not self._stop.wait(2.0):
+            try:
+                self.refresh_curves()
+                known = set(self.episode.options)
+                files = {p.stem for p in (self.run_dir / "rollouts").glob("eval_*.npz")}
+                if files - known:
+                    self.reload()
+            except Exception as err:  # noqa: BLE001
+                self._report(f"polling failed: {err}")
+
+    def _play_loop(self):
+        while not self._stop.is_set():
+            time.sleep(1.0 / max(float(self.speed.value), 1.0))
+            if self.playing.value and self.rollout is not None:
+                n = self.rollout["qpos"].shape[0]
+                self.slider.value = (int(self.slider.value) + 1) % n
+
+    # ------------------------------------------------------------------ export
+    def export(self) -> pathlib.Path | None:
+        """Writes the episode as RUN_DIR/exports/NAME.viser plus viser's single-file client.
+
+        Open it offline with: cd RUN_DIR/exports && python -m http.server, then
+        http://localhost:8000/viewer.html?playbackPath=NAME.viser
+        """
+        with self.lock:
+            if self.rollout is None:
+                self._report("nothing to export: no episode loaded")
+                return None
+            out = self.run_dir / "exports"
+            out.mkdir(exist_ok=True)
+            ser = self.server.get_scene_serializer()
+            n = self.rollout["qpos"].shape[0]
+            for t in range(n):
+                self.show_step(t)
+                ser.insert_sleep(0.1)
+            path = out / f"{self.episode.value}.viser"
+            path.write_bytes(ser.serialize())
+            client = pathlib.Path(viser.__file__).parent / "client" / "build" / "index.html"
+            if client.exists():
+                shutil.copyfile(client, out / "viewer.html")
+            self.status.content = f"exported `{path}` (open exports/viewer.html?playbackPath={path.name} over http)"
+            print(f"viewer: exported {path}", flush=True)
+            return path
+
+    def close(self):
+        self._stop.set()
+        self.server.stop()
