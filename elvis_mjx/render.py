@@ -4,8 +4,9 @@ Every pixel casts one ray from the model's camera (pose from `data.cam_xpos/cam_
 `mjx.camlight` computes for fixed, track, trackcom, targetbody and targetbodycom modes; vertical
 field of view `cam_fovy`, MuJoCo's default 45 degrees). Each visible geom and site is intersected
 analytically in its local frame (plane, sphere, capsule, ellipsoid, cylinder, box) and the nearest
-hit wins. The loop over geoms is unrolled in Python over a static list, so the running
-(depth, normal, colour, id) per pixel is all that is kept in memory: no [geoms x pixels] tensors.
+hit wins. Two phases: the loop over primitives (unrolled in Python over a static list) keeps only
+the running (depth, id) per pixel, no [geoms x pixels] tensors; then the normal and colour are
+computed once per pixel for its winning primitive, from that primitive's gathered frame and size.
 
 Looks close to MuJoCo's OpenGL renderer: geom or material rgba (material colour when the geom keeps
 the default rgba, as MuJoCo does), 2D plane textures such as DMC's checker floor sampled from the
@@ -119,12 +120,27 @@ def _nearest(*hits):
 
 
 def _hit_capsule(o, d, r, h):
-    caps = []
-    for z in (h, -h):
-        c = jnp.array([0.0, 0.0, z])
-        t, n = _hit_sphere(o - c, d, r)
-        caps.append((t, n))
-    return _nearest(_hit_cylinder_side(o, d, r, h), *caps)
+    """Capsule along local z (segment from -h to h, radius r) in two root solves instead of three.
+
+    The ray's entry root into the infinite cylinder (even one behind the camera) tells which part
+    it meets first: the side if that entry lies within |z| <= h, else the end sphere on that side.
+    A ray that misses the infinite cylinder misses the capsule.
+    """
+    dz, oz = d[..., 2], o[..., 2]
+    a = d[..., 0] ** 2 + d[..., 1] ** 2
+    b = o[..., 0] * d[..., 0] + o[..., 1] * d[..., 1]
+    c = o[..., 0] ** 2 + o[..., 1] ** 2 - r * r
+    disc = b * b - a * c
+    t_entry = (-b - jnp.sqrt(jnp.maximum(disc, 0.0))) / jnp.where(a < 1e-12, 1e-12, a)
+    z_entry = oz + t_entry * dz
+    side = (jnp.abs(z_entry) <= h) & (t_entry > 1e-6)
+    cz = jnp.where(z_entry > 0, h, -h)
+    oc = o - jnp.stack([jnp.zeros_like(cz), jnp.zeros_like(cz), cz], -1)
+    t_cap = _solve_quadratic(jnp.sum(d * d, -1), jnp.sum(oc * d, -1), jnp.sum(oc * oc, -1) - r * r)
+    t = jnp.where(disc >= 0, jnp.where(side, t_entry, t_cap), _INF)
+    p = o + t[..., None] * d
+    n = p - jnp.stack([jnp.zeros_like(t), jnp.zeros_like(t), jnp.clip(p[..., 2], -h, h)], -1)
+    return t, n
 
 
 def _hit_cylinder(o, d, r, h):
@@ -324,33 +340,67 @@ class Renderer:
         o = jnp.broadcast_to(pos, d.shape)
         return o, d
 
-    def _cast(self, data):
-        """Nearest hit per pixel: (t [P], normal [P,3] world, base rgb [P,3], prim index [P])."""
+    def _frames(self, data):
+        """World positions [P, 3] and rotations [P, 3, 3] of all primitives."""
+        pos = [data.site_xpos[p.index] if p.is_site else data.geom_xpos[p.index] for p in self.prims]
+        mat = [data.site_xmat[p.index] if p.is_site else data.geom_xmat[p.index] for p in self.prims]
+        return jnp.stack(pos), jnp.stack(mat).reshape(-1, 3, 3)
+
+    def _nearest_prim(self, data):
+        """Phase 1: hit distance of every ray with every primitive; only the nearest is kept.
+
+        Returns (t [npix], prim index [npix] (-1 for no hit), ray dirs [npix, 3], frames). The
+        camera is one point, so each primitive needs the ray origin in its frame once, not per pixel;
+        the per-primitive normals computed inside the hit functions are unused here and XLA drops them.
+        """
         o, d = self._camera_rays(data)
-        npix = o.shape[0]
-        best_t = jnp.full((npix,), _INF)
-        best_n = jnp.zeros((npix, 3))
-        best_c = jnp.zeros((npix, 3))
-        best_i = jnp.full((npix,), -1, jnp.int32)
+        pos, mat = self._frames(data)
+        cam = o[:1]
+        best_t = jnp.full((o.shape[0],), _INF)
+        best_i = jnp.full((o.shape[0],), -1, jnp.int32)
         for k, prim in enumerate(self.prims):
-            if prim.is_site:
-                pos, mat = data.site_xpos[prim.index], data.site_xmat[prim.index].reshape(3, 3)
-            else:
-                pos, mat = data.geom_xpos[prim.index], data.geom_xmat[prim.index].reshape(3, 3)
-            ol = (o - pos) @ mat
-            dl = d @ mat
-            t, nl = _intersect(prim, ol, dl)
-            colour = jnp.broadcast_to(jnp.asarray(prim.rgba[:3]), (npix, 3))
-            if prim.texture >= 0:
-                colour = self._texture_colour(prim, ol + t[:, None] * dl)
+            t, _ = _intersect(prim, (cam - pos[k]) @ mat[k], d @ mat[k])
             closer = t < best_t
             best_t = jnp.where(closer, t, best_t)
-            n_world = nl @ mat.T
-            best_n = jnp.where(closer[:, None], n_world, best_n)
-            best_c = jnp.where(closer[:, None], colour, best_c)
             best_i = jnp.where(closer, k, best_i)
-        n = best_n / jnp.maximum(jnp.linalg.norm(best_n, axis=-1, keepdims=True), 1e-9)
-        return best_t, n, best_c, best_i, d
+        return best_t, best_i, d, (pos, mat)
+
+    def _surface(self, data, t, idx, d, frames):
+        """Phase 2: normal (world) and base colour at each pixel's hit, for its winning primitive."""
+        pos, mat = frames
+        k = jnp.maximum(idx, 0)
+        cam = data.cam_xpos[self.camera]
+        p = cam + t[:, None] * d
+        m = mat[k]  # [npix, 3, 3]
+        pl = jnp.einsum("pi,pij->pj", p - pos[k], m)  # local hit point
+        kinds = ["plane", "sphere", "ellipsoid", "capsule", "cylinder", "box"]
+        code = jnp.asarray([kinds.index(pr.kind) for pr in self.prims], jnp.int32)[k]
+        size = jnp.asarray([pr.size for pr in self.prims], jnp.float32)[k]
+        safe = jnp.maximum(size, 1e-9)
+        z_axis = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), pl.shape)
+        capsule = pl - jnp.stack(
+            [jnp.zeros_like(t), jnp.zeros_like(t), jnp.clip(pl[:, 2], -size[:, 1], size[:, 1])], -1
+        )
+        radial = jnp.sqrt(pl[:, 0] ** 2 + pl[:, 1] ** 2)
+        on_cap = (size[:, 1] - jnp.abs(pl[:, 2])) < (size[:, 0] - radial)
+        cylinder = jnp.where(on_cap[:, None], z_axis * jnp.sign(pl[:, 2:3]), pl * jnp.array([1.0, 1.0, 0.0]))
+        rel = jnp.abs(pl) / safe
+        box = jax.nn.one_hot(jnp.argmax(rel, -1), 3) * jnp.sign(pl)
+        normals = jnp.stack([z_axis, pl, pl / safe**2, capsule, cylinder, box])  # [6, npix, 3]
+        nl = jnp.take_along_axis(normals, code[None, :, None], 0)[0]
+        n = jnp.einsum("pij,pj->pi", m, nl)
+        n = n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
+        colour = jnp.asarray([pr.rgba[:3] for pr in self.prims], jnp.float32)[k]
+        for j, prim in enumerate(self.prims):
+            if prim.texture >= 0:  # few: DMC's floors
+                colour = jnp.where((idx == j)[:, None], self._texture_colour(prim, pl), colour)
+        return n, colour
+
+    def _cast(self, data):
+        """Nearest hit per pixel: (t [P], normal [P,3] world, base rgb [P,3], prim index [P], dirs)."""
+        t, idx, d, frames = self._nearest_prim(data)
+        n, colour = self._surface(data, t, idx, d, frames)
+        return t, n, colour, idx, d
 
     def _texture_colour(self, prim: _Prim, p_local):
         img = jnp.asarray(self._textures[prim.texture])
@@ -453,6 +503,6 @@ class Renderer:
 
     def segmentation(self, data) -> jax.Array:
         """int32 [H, W] geom id per pixel; -1 for background and for pixels showing a site."""
-        _, _, _, idx, _ = self._cast(data)
+        _, idx, _, _ = self._nearest_prim(data)
         ids = jnp.asarray([-1 if p.is_site else p.index for p in self.prims] + [-1], jnp.int32)
         return ids[idx].reshape(self.height, self.width)

@@ -83,3 +83,39 @@ def test_frame_dropout_and_occluder_statistics():
     np.testing.assert_array_equal(obs[dropped == 1].max(axis=(1, 2, 3)), 0)
     grey = (obs[dropped == 0] == 128).all(-1).sum((1, 2)) >= 16 * 16
     assert abs(grey.mean() - 0.5) < 0.1
+
+
+@pytest.mark.parametrize("kind", ["sphere", "capsule", "cylinder", "box", "ellipsoid"])
+def test_hit_distance_matches_a_ray_march(kind):
+    """Analytic first-hit distances against marching each ray through the primitive's signed field."""
+    from elvis_mjx import render as R
+
+    rng = np.random.default_rng(0)
+    size = {"sphere": (0.5, 0, 0), "capsule": (0.3, 0.7, 0), "cylinder": (0.4, 0.6, 0)}.get(kind, (0.5, 0.3, 0.4))
+    o = rng.normal(size=(3000, 3)) * 1.5
+    o = o[np.linalg.norm(o, axis=1) > 1.8]
+    d = rng.normal(size=o.shape) * 0.5 - o
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    prim = R._Prim(kind, 0, False, size, (1, 1, 1, 1), 0.5, 0.5, 0.0, -1, (1.0, 1.0), False)
+    t = np.asarray(R._intersect(prim, jnp.asarray(o, jnp.float32), jnp.asarray(d, jnp.float32))[0])
+    ts = np.linspace(0.0, 8.0, 8001)
+    p = o[:, None, :] + ts[None, :, None] * d[:, None, :]
+    s = np.asarray(size)
+    if kind == "sphere":
+        inside = np.linalg.norm(p, axis=-1) < s[0]
+    elif kind == "ellipsoid":
+        inside = np.sum((p / s) ** 2, -1) < 1
+    elif kind == "box":
+        inside = np.all(np.abs(p) < s, -1)
+    elif kind == "cylinder":
+        inside = (np.linalg.norm(p[..., :2], axis=-1) < s[0]) & (np.abs(p[..., 2]) < s[1])
+    else:
+        axis = np.stack([0 * p[..., 0], 0 * p[..., 0], np.clip(p[..., 2], -s[1], s[1])], -1)
+        inside = np.linalg.norm(p - axis, axis=-1) < s[0]
+    t_ref = np.where(inside.any(1), ts[np.argmax(inside, 1)], np.inf)
+    hit, hit_ref = t < 1e9, np.isfinite(t_ref)
+    assert hit_ref.sum() > 200  # the rays aim near the primitive: many hit
+    # Grazing rays can disagree at the march's resolution; anything else is a bug.
+    assert (hit != hit_ref).mean() < 0.005
+    both = hit & hit_ref
+    np.testing.assert_allclose(t[both], t_ref[both], atol=2e-3)
