@@ -20,21 +20,7 @@ import numpy as np  # noqa: E402
 
 import tasks  # noqa: E402
 from bench.common import print_table, save  # noqa: E402
-from tasks.sand_spray import raster_controller  # noqa: E402
-
-
-def rollout(task, key, raster: bool):
-    init, act = raster_controller(task)
-
-    def body(c, k):
-        s, r = c
-        a, r = act(r, s)
-        if not raster:
-            a = jax.random.uniform(k, (task.action_size,), minval=-1, maxval=1)
-        return (task.step(s, a), r), None
-
-    s = task.reset(key)
-    return jax.lax.scan(body, (s, init()), jax.random.split(key, task.episode_length))[0][0]
+from tasks.sand_spray import run_controller  # noqa: E402
 
 
 def main():
@@ -46,7 +32,7 @@ def main():
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)
     rows = []
     for name, raster in (("raster (boustrophedon)", True), ("random", False)):
-        s = jax.jit(jax.vmap(lambda k, r=raster: rollout(task, k, r)))(keys)
+        s = jax.jit(jax.vmap(lambda k, r=raster: run_controller(task, k, r)))(keys)
         m = {k: np.asarray(v) for k, v in s.metrics.items()}
         cell = lambda v: f"{v.mean():.2f} ± {v.std():.2f}"
         rows.append([name, cell(m["r_rms_mm"]), cell(m["r_t_mm"]), cell(m["r_wv_pct"]), cell(m["episode_return"])])

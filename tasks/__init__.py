@@ -10,20 +10,10 @@ from __future__ import annotations
 import dataclasses
 import importlib
 
+from tasks.assets import DOMAINS
 from tasks.base import EnvState, Task, TaskConfig
 
-_DOMAIN_MODULES = (
-    "acrobot",
-    "ball_in_cup",
-    "cartpole",
-    "cheetah",
-    "finger",
-    "hopper",
-    "pendulum",
-    "quadruped",
-    "reacher",
-    "walker",
-)
+_DOMAIN_MODULES = DOMAINS  # one module per DMC domain, named as its MJCF file
 _EXTRA_MODULES = ("sand_spray",)
 
 

@@ -81,6 +81,23 @@ class EnvState:
     metrics: dict
     rng: jax.Array
 
+    @classmethod
+    def start(cls, data, obs, dropped, info, rng, reward=None, first=True, **metrics) -> EnvState:
+        """An episode's first state (zero counters); extra task metrics go in `metrics`."""
+        zero = jnp.float32(0.0)
+        return cls(
+            data=data,
+            obs=obs,
+            reward=zero if reward is None else reward,
+            discount=jnp.float32(1.0),
+            done=jnp.bool_(False),
+            first=jnp.bool_(first),
+            step=jnp.int32(0),
+            info=info,
+            metrics={"episode_return": zero, "episode_length": zero, "nonfinite": zero, "dropped": dropped, **metrics},
+            rng=rng,
+        )
+
 
 def _id(model: mujoco.MjModel, objtype: str, name: str) -> int:
     kind = getattr(mujoco.mjtObj, f"mjOBJ_{objtype.upper()}")
@@ -229,24 +246,7 @@ class Task:
         data, info = self._initial_qpos(k_init, self._fresh_data())
         data = self._finish(data, info)
         obs, dropped = self.observe(data, info, k_obs)
-        zero = jnp.float32(0.0)
-        return EnvState(
-            data=data,
-            obs=obs,
-            reward=zero,
-            discount=jnp.float32(1.0),
-            done=jnp.bool_(False),
-            first=jnp.bool_(True),
-            step=jnp.int32(0),
-            info=info,
-            metrics={
-                "episode_return": zero,
-                "episode_length": zero,
-                "nonfinite": zero,
-                "dropped": dropped,
-            },
-            rng=key,
-        )
+        return EnvState.start(data, obs, dropped, info, key)
 
     def reward(self, state: EnvState) -> jax.Array:
         """The dm_control reward of a forwarded state."""
@@ -313,24 +313,7 @@ class Task:
         data = self._patch(mjx.put_data(self.mj_model, mj_data), info)
         key = jax.random.PRNGKey(0) if key is None else key
         obs, dropped = self.observe(data, info, key)
-        zero = jnp.float32(0.0)
-        return EnvState(
-            data=data,
-            obs=obs,
-            reward=self.reward_from(data, info),
-            discount=jnp.float32(1.0),
-            done=jnp.bool_(False),
-            first=jnp.bool_(False),
-            step=jnp.int32(0),
-            info=info,
-            metrics={
-                "episode_return": zero,
-                "episode_length": zero,
-                "nonfinite": zero,
-                "dropped": dropped,
-            },
-            rng=key,
-        )
+        return EnvState.start(data, obs, dropped, info, key, reward=self.reward_from(data, info), first=False)
 
     def reward_from(self, data: mjx.Data, info: dict) -> jax.Array:
         return jnp.asarray(self._reward(data, info), jnp.float32)

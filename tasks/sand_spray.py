@@ -232,25 +232,7 @@ class SandSpray:
             waste_off=jnp.float32(0.0),
         )
         obs, dropped = self.observe(data, info, k_obs)
-        zero = jnp.float32(0.0)
-        return EnvState(
-            data=data,
-            obs=obs,
-            reward=zero,
-            discount=jnp.float32(1.0),
-            done=jnp.bool_(False),
-            first=jnp.bool_(True),
-            step=jnp.int32(0),
-            info=info,
-            metrics={
-                "episode_return": zero,
-                "episode_length": zero,
-                "nonfinite": zero,
-                "dropped": dropped,
-                **self.metrics_of(data),
-            },
-            rng=key,
-        )
+        return EnvState.start(data, obs, dropped, info, key, **self.metrics_of(data))
 
     def reward_between(self, before: SprayData, after: SprayData) -> jax.Array:
         c = self.config
@@ -344,6 +326,23 @@ def raster_controller(task: SandSpray, lines: int = 8):
         return action, RasterState(idx)
 
     return init, act
+
+
+def run_controller(task: SandSpray, key: jax.Array, raster: bool, steps: int | None = None) -> EnvState:
+    """One episode (or `steps` agent steps) under the raster controller or uniform random actions;
+    returns the final EnvState (its metrics hold the surface quality). jit/vmap-able."""
+    init, act = raster_controller(task)
+
+    def body(c, k):
+        s, r = c
+        a, r = act(r, s)
+        if not raster:
+            a = jax.random.uniform(k, (task.action_size,), minval=-1, maxval=1)
+        return (task.step(s, a), r), None
+
+    s = task.reset(key)
+    n = task.episode_length if steps is None else steps
+    return jax.lax.scan(body, (s, init()), jax.random.split(key, n))[0][0]
 
 
 TASKS = [SandSpray]

@@ -12,7 +12,7 @@ import pytest
 
 import tasks
 from tasks.batched import BatchedEnv
-from tasks.sand_spray import raster_controller, relax, surface_metrics
+from tasks.sand_spray import relax, run_controller, surface_metrics
 
 T = 0.02  # target thickness, m
 AREA = (1.0 / 64) ** 2
@@ -54,23 +54,9 @@ def test_relaxation_conserves_volume_and_flattens_steep_piles():
     assert float(out.min()) >= 0.0
 
 
-def _rollout(task, key, steps, raster: bool):
-    init, act = raster_controller(task)
-
-    def body(c, k):
-        s, r = c
-        a, r = act(r, s)
-        if not raster:
-            a = jax.random.uniform(k, (task.action_size,), minval=-1, maxval=1)
-        return (task.step(s, a), r), None
-
-    s = task.reset(key)
-    return jax.lax.scan(body, (s, init()), jax.random.split(key, steps))[0][0]
-
-
 def test_sprayed_volume_equals_panel_plus_waste():
     task = tasks.make("sand_spray")
-    s = jax.jit(lambda k: _rollout(task, k, 150, raster=False))(jax.random.PRNGKey(3))
+    s = jax.jit(lambda k: run_controller(task, k, False, steps=150))(jax.random.PRNGKey(3))
     on_panel = float(jnp.sum(s.data.height)) * task.cell_area
     sprayed, waste = float(s.data.sprayed), float(s.data.waste_off)
     assert sprayed > 0.01 and waste > 0
@@ -102,7 +88,7 @@ def test_occlusion_masks_have_configured_statistics():
 
 def test_determinism_for_a_key():
     task = tasks.make("sand_spray")
-    f = jax.jit(lambda k: _rollout(task, k, 20, raster=False))
+    f = jax.jit(lambda k: run_controller(task, k, False, steps=20))
     a, b = f(jax.random.PRNGKey(5)), f(jax.random.PRNGKey(5))
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
@@ -137,7 +123,7 @@ def test_raster_beats_random_on_all_three_metrics():
     keys = jax.random.split(jax.random.PRNGKey(1), 8)
     res = {}
     for raster in (True, False):
-        s = jax.jit(jax.vmap(lambda k, r=raster: _rollout(task, k, task.episode_length, r)))(keys)
+        s = jax.jit(jax.vmap(lambda k, r=raster: run_controller(task, k, r)))(keys)
         res[raster] = {k: float(np.mean(s.metrics[k])) for k in ("r_rms_mm", "r_t_mm", "r_wv_pct")}
     for k in res[True]:
         assert res[True][k] < res[False][k], (k, res)

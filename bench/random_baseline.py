@@ -1,0 +1,47 @@
+"""Return of a uniform random policy: the floor a learning result must clearly beat.
+
+python bench/random_baseline.py --task cartpole_balance --episode-length 200 --episodes 100
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import tasks  # noqa: E402
+from tasks.batched import BatchedEnv  # noqa: E402
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="cartpole_balance")
+    p.add_argument("--episode-length", type=int, default=500)
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args()
+    env = BatchedEnv(tasks.make(a.task, obs_type="state", episode_length=a.episode_length), a.episodes)
+
+    @jax.jit
+    def run(key):
+        s = env.reset(key)
+
+        def body(s, k):
+            return env.step(s, jax.random.uniform(k, (a.episodes, env.action_size), minval=-1, maxval=1)), None
+
+        return jax.lax.scan(body, s, jax.random.split(key, a.episode_length))[0].metrics["episode_return"]
+
+    r = np.asarray(run(jax.random.PRNGKey(a.seed)))
+    print(
+        f"{a.task}, {a.episode_length}-step episodes, uniform random actions, {a.episodes} episodes: "
+        f"return {r.mean():.1f} ± {r.std():.1f} (min {r.min():.1f}, max {r.max():.1f})"
+    )
+
+
+if __name__ == "__main__":
+    main()
