@@ -117,7 +117,10 @@ def run(cfg, log=print) -> dict:
     from elvis_mjx.loop import make_trainer
 
     logdir = pathlib.Path(cfg.logdir)
-    trainer = make_trainer(cfg)
+    try:
+        trainer = make_trainer(cfg)
+    except (ValueError, MemoryError) as err:  # num_envs vs devices, a replay that cannot fit
+        raise BadInput(str(err)) from err
     log(
         f"task {cfg.task}: {cfg.num_envs} envs on {len(trainer.mesh.devices)} {jax.devices()[0].platform} device(s); "
         f"replay {cfg.replay_capacity} transitions = {trainer.replay_bytes / 2**20:.0f} MiB on device; "
@@ -231,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         summary = run(cfg)
-    except (CheckpointError, MemoryError, ValueError) as err:
+    except (BadInput, CheckpointError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
     logdir = summary["logdir"]

@@ -79,10 +79,16 @@ def update_norm(norm_state: NormState, x, rate: float = 0.01, update: bool = Tru
     return NormState(new_lo.astype(jnp.float32), new_hi.astype(jnp.float32), jnp.bool_(True))
 
 
-def normalise(norm_state: NormState, x, schedule: str = "linear", centre=0.5, slope=10.0):
-    """Maps x to [0, 1] with the running range; `sigmoid` squashes around `centre` with `slope`."""
+def normalise(norm_state: NormState, x, schedule: str = "linear", centre=0.5, slope=10.0, location=None):
+    """Maps x to [0, 1]: z = clip(0.5 + (x - location) / (high - low), 0, 1), then the schedule.
+
+    The width comes from the running 5..95 percentile range. `location` (the value mapped to 0.5)
+    defaults to the range's midpoint, which makes z = (x - low) / (high - low); `ucb_lambdas` passes
+    the current batch's median instead (see there). `sigmoid` squashes z around `centre` with `slope`.
+    """
     scale = jnp.maximum(norm_state.high - norm_state.low, 1e-6)
-    z = jnp.clip((x - norm_state.low) / scale, 0.0, 1.0)
+    mid = (norm_state.high + norm_state.low) / 2 if location is None else location
+    z = jnp.clip(0.5 + (x - mid) / scale, 0.0, 1.0)
     if schedule == "linear":
         return z
     if schedule == "sigmoid":
@@ -102,15 +108,21 @@ def ucb_lambdas(
 ) -> tuple[jax.Array, NormState]:
     """λ_t from an ensemble of values [E, ..., T]: high UCB -> small λ (bootstrap sooner).
 
-    The running normaliser is updated with this batch first (when `update`), then applied.
-    Returns (lambdas [..., T] in [lam_min, lam_max], new norm_state).
+    The running normaliser is updated with this batch first (when `update`) and gives the width of
+    the map to [0, 1]; its centre is this batch's median UCB. Why not the running range's own
+    position: values drift as the critics learn, faster than a rate-0.01 EMA follows, while their
+    spread across states stays small; a lagging window then puts every UCB above its top, clips
+    norm to 1 and pins every λ at lam_min (measured: mean λ 0.106 over a whole CPU run). Centring
+    on the batch keeps "high UCB" relative to the states being compared (the imagined batch, or
+    the planner's candidates). Returns (lambdas [..., T] in [lam_min, lam_max], new norm_state).
     """
     if not 0.0 <= lam_min <= lam_max <= 1.0:
         raise ValueError(f"need 0 <= lam_min <= lam_max <= 1, got {lam_min}, {lam_max}")
     mu, sigma = ensemble_moments(values_ens)
     ucb = jax.lax.stop_gradient(mu + beta * sigma)
     norm_state = update_norm(norm_state, ucb, rate, update)
-    lambdas = lam_max - (lam_max - lam_min) * normalise(norm_state, ucb, schedule)
+    location = jnp.median(ucb)
+    lambdas = lam_max - (lam_max - lam_min) * normalise(norm_state, ucb, schedule, location=location)
     return lambdas, norm_state
 
 

@@ -45,7 +45,9 @@ def test_ucb_lambdas_bounds_monotone_and_linear_formula():
     assert lam.min() >= 0.1 - 1e-6 and lam.max() <= 0.95 + 1e-6
     mu, sd = values.mean(0), values.std(0, ddof=1)
     ucb = np.asarray(mu + 0.1 * sd)
-    expected = 0.95 - (0.95 - 0.1) * np.asarray(normalise(state, jnp.asarray(ucb), "linear"))
+    norm = np.clip(0.5 + (ucb - np.median(ucb)) / (np.percentile(ucb, 95) - np.percentile(ucb, 5)), 0, 1)
+    np.testing.assert_allclose(norm, normalise(state, jnp.asarray(ucb), "linear", location=np.median(ucb)), atol=1e-6)
+    expected = 0.95 - (0.95 - 0.1) * norm
     np.testing.assert_allclose(lam, expected, atol=1e-6)
     # the normaliser spans the 5th..95th percentile of this batch (first update copies it)
     np.testing.assert_allclose(float(state.low), np.percentile(ucb, 5), rtol=1e-5)
@@ -69,3 +71,14 @@ def test_norm_is_an_ema_after_the_first_batch():
 def test_bad_lambda_range_raises():
     with pytest.raises(ValueError):
         ucb_lambdas(jnp.zeros((2, 3)), 0.1, 0.9, 0.5, NormState.create())
+
+
+def test_drifting_values_do_not_pin_lambda_at_its_minimum():
+    """Values far above the running range (critics that learned since) still spread λ_t."""
+    rng = np.random.default_rng(3)
+    state = NormState(jnp.float32(0.0), jnp.float32(1.0), jnp.bool_(True))
+    values = jnp.asarray(100.0 + rng.normal(size=(5, 64, 16)))  # 100 range-widths above the window
+    lam, state = ucb_lambdas(values, 0.1, 0.1, 0.95, state, "linear", rate=0.01)
+    lam = np.asarray(lam)
+    assert float(state.high) < 3.0  # the EMA has barely moved
+    assert 0.4 < lam.mean() < 0.65 and lam.min() < 0.2 and lam.max() > 0.85
