@@ -105,3 +105,78 @@ def test_bfloat16_compute_keeps_float32_params():
     assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(state.params))
     new_state, metrics = jax.jit(agent.update)(state, random_batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))
     assert np.isfinite(float(metrics["loss/world_model"]))
+
+
+def test_world_model_learns_pixel_episodes():
+    """A small world model on random-action cartpole_balance pixels (the pole falls: rewards vary): the reconstruction loss falls
+    by at least half and the reward error beats predicting the mean reward."""
+    import dataclasses
+
+    import optax
+
+    import tasks
+    from elvis_mjx.networks import TwoHot
+    from elvis_mjx.rssm import WorldModel
+    from tasks.batched import BatchedEnv
+
+    n_env, t_len = 4, 24
+    env = BatchedEnv(tasks.make("cartpole_balance", episode_length=1000), n_env)
+
+    @jax.jit
+    def collect(key):
+        s = env.reset(key)
+
+        def body(s, k):
+            a = jax.random.uniform(k, (n_env, 1), minval=-1, maxval=1)
+            s2 = env.step(s, a)
+            return s2, (s.obs, a, s2.obs, s2.reward)
+
+        _, (obs, act, _, rew) = jax.lax.scan(body, s, jax.random.split(key, t_len))
+        return obs, act, rew
+
+    obs, act, rew = collect(jax.random.PRNGKey(0))  # [T, B, ...]: obs_t, then action a_t, reward r_{t+1}
+    bm = lambda x: jnp.swapaxes(x, 0, 1)
+    # Replay layout: at index t the obs, the action taken before it and the reward on arriving.
+    prev_a = jnp.concatenate([jnp.zeros_like(act[:1]), act[:-1]], 0)
+    prev_r = jnp.concatenate([jnp.zeros_like(rew[:1]), rew[:-1]], 0)
+    batch = {
+        "obs": bm(obs),
+        "action": bm(prev_a),
+        "reward": bm(prev_r),
+        "cont": jnp.ones((n_env, t_len)),
+        "is_first": jnp.zeros((n_env, t_len), bool).at[:, 0].set(True),
+    }
+    cfg = dataclasses.replace(TINY, action_size=1, deter=64, stoch=8, classes=8, hidden=64, depth=8, num_bins=63)
+    model, params = init_world_model(cfg, jax.random.PRNGKey(1))
+    opt = optax.adam(3e-3)
+    opt_state = opt.init(params)
+    two_hot = TwoHot(cfg.num_bins, cfg.bin_limit)
+
+    def loss_fn(p, key):
+        loss, (metrics, _) = world_model_loss(model, p, batch, key)
+        return loss, metrics
+
+    @jax.jit
+    def train(p, o, key):
+        def step(c, k):
+            p, o = c
+            (_, m), g = jax.value_and_grad(loss_fn, has_aux=True)(p, k)
+            u, o = opt.update(g, o, p)
+            return (optax.apply_updates(p, u), o), m["loss/image"]
+
+        (p, o), losses = jax.lax.scan(step, (p, o), jax.random.split(key, 100))
+        return p, o, losses
+
+    @jax.jit
+    def reward_error(p):
+        _, (_, posts) = world_model_loss(model, p, batch, jax.random.PRNGKey(9))
+        pred = two_hot.mean(model.apply(p, features(posts), method=WorldModel.reward_logits))  # [T, B]
+        return jnp.mean((pred - prev_r) ** 2)
+
+    first = float(loss_fn(params, jax.random.PRNGKey(2))[1]["loss/image"])
+    params, opt_state, losses = train(params, opt_state, jax.random.PRNGKey(3))
+    last = float(jnp.mean(losses[-10:]))
+    assert last <= 0.5 * first, (first, last)
+    err = float(reward_error(params))
+    baseline = float(jnp.var(prev_r))
+    assert baseline > 0 and err < baseline, (err, baseline)
