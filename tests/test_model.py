@@ -108,8 +108,9 @@ def test_bfloat16_compute_keeps_float32_params():
 
 
 def test_world_model_learns_pixel_episodes():
-    """A small world model on random-action cartpole_balance pixels (the pole falls: rewards vary): the reconstruction loss falls
-    by at least half and the reward error beats predicting the mean reward."""
+    """A small world model on random-action cartpole_balance pixels (the pole falls, so rewards
+    vary): the reconstruction loss falls by at least half and the reward error beats predicting
+    the mean reward."""
     import dataclasses
 
     import optax
