@@ -275,7 +275,9 @@ class Task:
         reward = jnp.sum(rewards).astype(jnp.float32)
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         finite &= jnp.isfinite(reward)
-        data = jax.tree.map(lambda new, old: jnp.where(finite, new, old), data, state.data)
+        # Fall back to the previous state, with any non-finite number in it zeroed (the input itself
+        # may be the bad one): the episode ends here and BatchedEnv resets it on the next step.
+        data = jax.tree.map(lambda new, old: jnp.where(finite, new, _finite(old)), data, state.data)
         reward = jnp.where(finite, reward, 0.0)
         rng, k_obs = jax.random.split(state.rng)
         obs, dropped = self.observe(data, info, k_obs)
@@ -384,6 +386,13 @@ class Task:
             "camera": self.camera,
             "obs_type": self.config.obs_type,
         }
+
+
+def _finite(x):
+    """x with NaN and +-inf replaced by 0 (non-float leaves unchanged)."""
+    if jnp.issubdtype(x.dtype, jnp.floating):
+        return jnp.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
+    return x
 
 
 def sensor_slice(model: mujoco.MjModel, name: str) -> slice:
