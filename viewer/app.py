@@ -253,7 +253,8 @@ class Viewer:
         for i in range(m):
             if not self.show_modes.value:
                 break
-            pts = self._path(ro, t, means[i])
+            # Lifted above the tracked body (one step per mode) so the paths are not hidden inside it.
+            pts = self._path(ro, t, means[i]) + np.array([0.0, 0.0, 0.25 + 0.08 * i])
             chosen = i == best
             self.mode_handles[i] = self.server.scene.add_spline_catmull_rom(
                 f"/modes/mode_{i}",
