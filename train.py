@@ -109,7 +109,6 @@ def resolve_config(args: argparse.Namespace):
 def run(cfg, log=print) -> dict:
     """Trains per `cfg`; returns a summary dict. Raises CheckpointError on a bad checkpoint."""
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
     from elvis_mjx import outputs
@@ -218,7 +217,6 @@ def run(cfg, log=print) -> dict:
         "updates": int(carry.agent.updates),
         "updates_skipped": int(carry.agent.skipped),
     }
-    _ = jnp  # keep the import for type users
     return summary
 
 

@@ -136,7 +136,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
     if task.config.obs_type != "pixels":
         raise ValueError("training needs pixel observations")
     env = BatchedEnv(task, cfg.num_envs)
-    eval_env = BatchedEnv(make_task(cfg), cfg.eval_episodes)
+    eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
     episode_length = task.episode_length
     wm_cfg, ac_cfg, plan_cfg, opt_cfg = model_configs(cfg, task.action_size)
     agent = make_agent(wm_cfg, ac_cfg, opt_cfg)
