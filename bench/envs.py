@@ -4,8 +4,9 @@
     python bench/envs.py --tasks cheetah_run --envs 8192 --pixels
 
 "env steps/s" counts agent steps (action_repeat=2 control steps each) summed over envs, through
-`BatchedEnv.step` (physics, post-step kinematics, reward, observation, auto-reset). The ceiling
-runs exactly the same number of `mjx.step` calls on the same model and batch, with nothing else.
+`BatchedEnv.step` (physics, reward, observation, auto-reset), timed from a reset batch. The ceiling
+runs exactly the same number of `mjx.step` calls on the same model, batch and reset states (the
+constraint solver's work depends on the contacts, so both start settled), with nothing else.
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ import sys
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 import tasks  # noqa: E402
@@ -26,13 +26,13 @@ from tasks.batched import BatchedEnv  # noqa: E402
 
 
 def env_rate(name: str, num_envs: int, steps: int, obs_type: str):
+    """(compile s, env steps/s, env, reset state): `steps` batched env steps from a reset batch."""
     env = BatchedEnv(tasks.make(name, obs_type=obs_type), num_envs)
     A = env.action_size
+    state = jax.block_until_ready(jax.jit(env.reset)(jax.random.PRNGKey(1)))
 
     @jax.jit
-    def run(key):
-        state = env.reset(key)
-
+    def run(state, key):
         def body(s, k):
             a = jax.random.uniform(k, (num_envs, A), minval=-1, maxval=1)
             return env.step(s, a), None
@@ -40,26 +40,19 @@ def env_rate(name: str, num_envs: int, steps: int, obs_type: str):
         s, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
         return s.reward
 
-    # The reset is inside `run`; time it separately and subtract.
-    @jax.jit
-    def reset_only(key):
-        return env.reset(key).reward
-
-    _, t_reset, _ = timed(reset_only, jax.random.PRNGKey(1))
-    c, t, _ = timed(run, jax.random.PRNGKey(0))
-    return c, num_envs * steps / max(t - t_reset, 1e-9), env
+    c, t, _ = timed(run, state, jax.random.PRNGKey(0))
+    return c, num_envs * steps / t, env, state
 
 
-def raw_rate(env: BatchedEnv, num_envs: int, steps: int):
+def raw_rate(env: BatchedEnv, state, steps: int):
+    """The ceiling: the same number of plain `mjx.step` calls from the same reset states (so the
+    same contacts and solver work), random controls, nothing else."""
     task = env.task
     m = task.mjx_model
     n_phys = steps * task.action_repeat * task.n_sub_steps
 
     @jax.jit
-    def run(key):
-        d = jax.vmap(lambda _: mjx.make_data(m))(jnp.arange(num_envs))
-        d = d.replace(qpos=d.qpos + 0.01 * jax.random.normal(key, d.qpos.shape))
-
+    def run(d, key):
         def body(d, k):
             d = d.replace(ctrl=jax.random.uniform(k, d.ctrl.shape, minval=-1, maxval=1))
             return jax.vmap(mjx.step, in_axes=(None, 0))(m, d), None
@@ -67,8 +60,8 @@ def raw_rate(env: BatchedEnv, num_envs: int, steps: int):
         d, _ = jax.lax.scan(body, d, jax.random.split(key, n_phys))
         return d.qpos
 
-    _, t, _ = timed(run, jax.random.PRNGKey(0))
-    return num_envs * steps / t
+    _, t, _ = timed(run, state.data, jax.random.PRNGKey(0))
+    return env.num_envs * steps / t
 
 
 def main():
@@ -85,8 +78,8 @@ def main():
     rows = []
     for name in names:
         for n in a.envs:
-            c, rate, env = env_rate(name, n, a.steps, "state")
-            ceil = raw_rate(env, n, a.steps)
+            c, rate, env, state = env_rate(name, n, a.steps, "state")
+            ceil = raw_rate(env, state, a.steps)
             row = [name, n, rate, ceil, f"{rate / ceil:.0%}", c]
             if a.pixels:
                 row.insert(4, env_rate(name, n, a.steps, "pixels")[1])
