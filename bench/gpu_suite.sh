@@ -15,8 +15,8 @@ export JAX_COMPILATION_CACHE_DIR=/tmp/elvis_xla_cache JAX_PERSISTENT_CACHE_MIN_C
 OUT="${OUT:-bench/out}"; mkdir -p "$OUT"
 which=("$@"); [ ${#which[@]} -eq 0 ] && which=(envs render model planner train)
 declare -A CMD=(
-  [envs]="bench/envs.py --tasks cheetah_run cartpole_swingup walker_walk --envs 16 1024 8192"
-  [render]="bench/render.py --tasks cheetah_run cartpole_swingup walker_walk --envs 1024 4096"
+  [envs]="bench/envs.py --tasks cheetah_run --envs 1024 8192"
+  [render]="bench/render.py --tasks cheetah_run walker_walk --envs 1024 4096"
   [model]="bench/model.py --preset default"
   [planner]="bench/planner.py --preset default --envs 1 16 64"
   [train]="bench/train.py --preset paper --agents elvis dreamerv3 --ratios 512 --chunk 20"
