@@ -36,7 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = argparse.ArgumentParser(
         description="Train ELVIS (GMM-MPPI + UCB-gated lambda returns on an RSSM) on MJX tasks from pixels.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        epilog="Defaults shown are the dataclass defaults; a preset replaces some of them "
+        "(see elvis_mjx/config.py PRESETS), and a flag given here replaces both.",
     )
     p.add_argument(
         "--preset",

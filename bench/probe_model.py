@@ -1,0 +1,92 @@
+"""What a trained run's world model has learned, checked against the real env.
+
+    python bench/probe_model.py RUN_DIR [--action 1.0] [--steps 60]
+
+Restores RUN_DIR's latest checkpoint, drives the task's real env with a constant action from a
+fresh reset, filters the posterior along that trajectory and prints, per step, the real reward
+beside the reward head's prediction from the posterior features and from the prior. Then, from the
+belief after the first 10 steps, the imagined reward sum of constant action sequences next to the
+real env's. A reward head that predicts one number everywhere means the representation has not
+yet picked up what the reward depends on (docs/RESULTS.md, issue 6).
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from elvis_mjx.checkpoint import Checkpointer  # noqa: E402
+from elvis_mjx.config import Config  # noqa: E402
+from elvis_mjx.loop import make_trainer  # noqa: E402
+from elvis_mjx.rssm import WorldModel, features, imagine_actions, initial_belief  # noqa: E402
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_dir", type=pathlib.Path)
+    p.add_argument("--action", type=float, default=1.0, help="constant action of the probed trajectory")
+    p.add_argument("--steps", type=int, default=60)
+    a = p.parse_args()
+    cfg = Config.from_json((a.run_dir / "config.json").read_text())
+    tr = make_trainer(cfg)
+    carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
+    step, carry = Checkpointer(a.run_dir / "checkpoints", cfg.keep_checkpoints, True).restore(carry)
+    nets, params, env, n = tr.nets, carry.agent.params, tr.env, cfg.num_envs
+    wm = params["wm"]
+    reward_of = lambda f: nets.two_hot.mean(nets.wm.apply(wm, f, method=WorldModel.reward_logits))
+
+    @jax.jit
+    def filtered(c):
+        def body(carry, k):
+            s, b, a_prev = carry
+            emb = nets.wm.apply(wm, s.obs, method=WorldModel.embed)
+            b, prior = nets.wm.apply(wm, b, a_prev, emb, k, method=WorldModel.obs_step)
+            act = jnp.full((n, tr.task.action_size), c)
+            return (env.step(s, act), b, act), (s.reward, reward_of(features(b)), reward_of(features(prior)), b)
+
+        s = env.reset(jax.random.PRNGKey(5))
+        init = (s, initial_belief(nets.wm_cfg, (n,)), jnp.zeros((n, tr.task.action_size)))
+        (s_end, _, _), out = jax.lax.scan(body, init, jax.random.split(jax.random.PRNGKey(9), a.steps))
+        return out
+
+    real, post, prior, beliefs = filtered(jnp.float32(a.action))
+    print(f"checkpoint at {step} agent steps; env 0, constant action {a.action:+g}")
+    for name, x in (("real reward", real), ("head(posterior)", post), ("head(prior)", prior)):
+        print(f"{name:>16}: " + " ".join(f"{v:.2f}" for v in np.asarray(x[:, 0])))
+    corr = np.corrcoef(np.asarray(real[1:, 0]), np.asarray(post[1:, 0]))[0, 1]
+    print(f"correlation real vs head(posterior) over the trajectory: {corr:.2f}")
+
+    # Imagined vs real reward of constant actions from the belief after 10 steps.
+    b10 = jax.tree.map(lambda x: x[10, :1], beliefs)
+    horizon = 30
+
+    @jax.jit
+    def imagined(c):
+        acts = jnp.full((horizon, 1, tr.task.action_size), c)
+        traj = imagine_actions(nets.wm, wm, b10, acts, jax.random.PRNGKey(1), mode=True)
+        return reward_of(features(traj))[1:, 0].sum()
+
+    print(f"imagined vs real reward over {horizon} steps from a zero-action state (real: fresh reset, 10 zero steps):")
+
+    @jax.jit
+    def real_sum(c):
+        s = env.reset(jax.random.PRNGKey(5))
+        zero = jnp.zeros((n, tr.task.action_size))
+        s = jax.lax.scan(lambda s, _: (env.step(s, zero), None), s, None, length=10)[0]
+        act = jnp.full((n, tr.task.action_size), c)
+        return jax.lax.scan(lambda s, _: (env.step(s, act), s.reward), s, None, length=horizon)[1][1:, 0].sum()
+
+    for c in (-1.0, -0.5, 0.0, 0.5, 1.0):
+        img, real = float(imagined(jnp.float32(c))), float(real_sum(jnp.float32(c)))
+        print(f"  action {c:+.1f}: imagined {img:7.2f}   real {real:7.2f}")
+
+
+if __name__ == "__main__":
+    main()
