@@ -49,15 +49,18 @@ def raw_rate(env: BatchedEnv, state, steps: int):
     same contacts and solver work), random controls, nothing else."""
     task = env.task
     m = task.mjx_model
-    n_phys = steps * task.action_repeat * task.n_sub_steps
+    n_phys = task.action_repeat * task.n_sub_steps  # physics steps per agent step
+    step = jax.vmap(mjx.step, in_axes=(None, 0))
 
     @jax.jit
     def run(d, key):
+        # Same loop nesting as the env (agent steps outside, physics steps inside, one control per
+        # agent step): XLA's per-iteration cost differs between nestings, most visibly on CPU.
         def body(d, k):
             d = d.replace(ctrl=jax.random.uniform(k, d.ctrl.shape, minval=-1, maxval=1))
-            return jax.vmap(mjx.step, in_axes=(None, 0))(m, d), None
+            return jax.lax.fori_loop(0, n_phys, lambda _, x: step(m, x), d), None
 
-        d, _ = jax.lax.scan(body, d, jax.random.split(key, n_phys))
+        d, _ = jax.lax.scan(body, d, jax.random.split(key, steps))
         return d.qpos
 
     _, t, _ = timed(run, state.data, jax.random.PRNGKey(0))

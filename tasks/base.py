@@ -3,17 +3,13 @@
 A `Task` is one environment: `reset(key)` and `step(state, action)` are pure functions of one env
 and are meant to be wrapped in `jax.vmap` / `jax.jit` (see `tasks.batched.BatchedEnv`).
 
-Stepping follows dm_control's `Physics.step` ("legacy step": mj_step2, then mj_step1) so that
-rewards and observations are read from the same quantities dm_control reads. The carried
-`EnvState.data` always has the position and velocity stages (kinematics, com, cameras, collision,
-constraints, position and velocity sensors) computed for its qpos/qvel. A physics step then runs
-only the remaining stages for the new control (actuation, acceleration, constraint solve,
-acceleration sensors) and integrates (`_dynamics`), followed by the position and velocity stages of
-the new state (`_pos_vel_stages`). That is exactly one `mjx.step` of work per physics step: the
-position/velocity stages that `mjx.step` would recompute at its start are the ones already carried
-(the earlier version ran a full `mjx.step` plus a second kinematics pass for rewards and pixels,
-60% of raw `mjx.step` throughput for cheetah_run at 8192 envs). Acceleration-stage sensors (touch,
-accelerometer, force, torque) lag one sub-step, exactly as in dm_control.
+Stepping follows dm_control's `Physics.step` ("legacy step") so that rewards and observations are
+read from the same quantities dm_control reads:
+  * each physics sub-step is a full `mjx.step` (forward + integrate) with the new control;
+  * after the last sub-step of a control step only the position and velocity stages are recomputed
+    for the new qpos/qvel (kinematics, com, cameras, position and velocity sensors). Acceleration-
+    stage sensors (touch, accelerometer, force, torque) therefore lag one sub-step, exactly as in
+    dm_control, and no constraint solve is spent on a state only used for reward and pixels.
 """
 
 from __future__ import annotations
@@ -186,29 +182,20 @@ class Task:
         return _id(self.mj_model, objtype, name)
 
     # ----------------------------------------------------------------- physics
-    def _pos_vel_stages(self, data: mjx.Data) -> mjx.Data:
-        """Position and velocity stages for the current qpos/qvel (MuJoCo's mj_step1)."""
+    def _post_step(self, data: mjx.Data) -> mjx.Data:
+        """Position and velocity stages for the new state (mj_step1 in dm_control's legacy step)."""
         m = self.mjx_model
-        data = mjx.sensor_pos(m, mjx.fwd_position(m, data))
-        return mjx.sensor_vel(m, mjx.fwd_velocity(m, data))
-
-    def _dynamics(self, data: mjx.Data) -> mjx.Data:
-        """The rest of `mjx.forward` for the current control, then integration (mj_step2).
-
-        `data` must have its position and velocity stages computed (see `_pos_vel_stages`).
-        """
-        m = self.mjx_model
-        d = mjx.fwd_acceleration(m, mjx.fwd_actuation(m, data))
-        # As mjx.forward: without constraint rows there is nothing to solve.
-        if d._impl.efc_J.size == 0:
-            d = d.replace(qacc=d.qacc_smooth)
-        else:
-            d = mjx.sensor_acc(m, mjx.solve(m, d))
-        return _INTEGRATORS[int(m.opt.integrator)](m, d)
+        data = mjx.kinematics(m, data)
+        data = mjx.com_pos(m, data)
+        data = mjx.camlight(m, data)
+        data = mjx.sensor_pos(m, data)
+        data = mjx.com_vel(m, data)
+        data = mjx.sensor_vel(m, data)
+        return data
 
     def _physics_step(self, data: mjx.Data, n: int) -> mjx.Data:
-        """n physics steps from a state whose position/velocity stages are current; so is the result."""
-        return jax.lax.fori_loop(0, n, lambda _, d: self._pos_vel_stages(self._dynamics(d)), data)
+        m = self.mjx_model
+        return jax.lax.fori_loop(0, n, lambda _, d: mjx.step(m, d), data)
 
     def _fresh_data(self) -> mjx.Data:
         return mjx.make_data(self.mjx_model)
@@ -279,7 +266,8 @@ class Task:
         info = state.info
 
         def control_step(data, _):
-            data = self._patch(self._physics_step(data, self.n_sub_steps), info)
+            data = self._physics_step(data, self.n_sub_steps)
+            data = self._patch(self._post_step(data), info)
             return data, self._reward(data, info)
 
         data0 = state.data.replace(ctrl=action.astype(state.data.ctrl.dtype))
@@ -398,13 +386,6 @@ class Task:
             "camera": self.camera,
             "obs_type": self.config.obs_type,
         }
-
-
-_INTEGRATORS = {
-    int(mujoco.mjtIntegrator.mjINT_EULER): mjx.euler,
-    int(mujoco.mjtIntegrator.mjINT_RK4): mjx.rungekutta4,
-    int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST): mjx.implicit,
-}
 
 
 def _finite(x):

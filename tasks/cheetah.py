@@ -27,7 +27,7 @@ class Run(Task):
             if m.jnt_limited[j]:
                 lo, hi = (float(v) for v in m.jnt_range[j])
                 qpos = qpos.at[int(m.jnt_qposadr[j])].set(jax.random.uniform(keys[j], (), minval=lo, maxval=hi))
-        data = self._physics_step(self._pos_vel_stages(data.replace(qpos=qpos)), _SETTLE_STEPS)
+        data = self._physics_step(data.replace(qpos=qpos), _SETTLE_STEPS)
         return data.replace(time=data.time * 0.0), {}
 
     def _observation(self, data, info):
