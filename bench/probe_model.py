@@ -37,7 +37,7 @@ def main():
     cfg = Config.from_json((a.run_dir / "config.json").read_text())
     tr = make_trainer(cfg)
     carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
-    step, carry = Checkpointer(a.run_dir / "checkpoints", cfg.keep_checkpoints, True).restore(carry)
+    step, carry = Checkpointer(a.run_dir / "checkpoints", cfg.keep_checkpoints, cfg.checkpoint_replay).restore(carry)
     nets, params, env, n = tr.nets, carry.agent.params, tr.env, cfg.num_envs
     wm = params["wm"]
     reward_of = lambda f: nets.two_hot.mean(nets.wm.apply(wm, f, method=WorldModel.reward_logits))
@@ -53,8 +53,7 @@ def main():
 
         s = env.reset(jax.random.PRNGKey(5))
         init = (s, initial_belief(nets.wm_cfg, (n,)), jnp.zeros((n, tr.task.action_size)))
-        (s_end, _, _), out = jax.lax.scan(body, init, jax.random.split(jax.random.PRNGKey(9), a.steps))
-        return out
+        return jax.lax.scan(body, init, jax.random.split(jax.random.PRNGKey(9), a.steps))[1]
 
     real, post, prior, beliefs = filtered(jnp.float32(a.action))
     print(f"checkpoint at {step} agent steps; env 0, constant action {a.action:+g}")
@@ -63,7 +62,9 @@ def main():
     corr = np.corrcoef(np.asarray(real[1:, 0]), np.asarray(post[1:, 0]))[0, 1]
     print(f"correlation real vs head(posterior) over the trajectory: {corr:.2f}")
 
-    # Imagined vs real reward of constant actions from the belief after 10 steps.
+    # Imagined vs real reward of constant actions, both from step 10 of the probed trajectory: the
+    # belief that has seen that observation, and the env state that produced it (stepping is
+    # deterministic, so replaying the same 10 actions from the same reset reaches it again).
     b10 = jax.tree.map(lambda x: x[10, :1], beliefs)
     horizon = 30
 
@@ -73,15 +74,19 @@ def main():
         traj = imagine_actions(nets.wm, wm, b10, acts, jax.random.PRNGKey(1), mode=True)
         return reward_of(features(traj))[1:, 0].sum()
 
-    print(f"imagined vs real reward over {horizon} steps from a zero-action state (real: fresh reset, 10 zero steps):")
+    print(f"imagined vs real reward summed over the next {horizon} steps, from step 10 of that trajectory:")
 
     @jax.jit
     def real_sum(c):
-        s = env.reset(jax.random.PRNGKey(5))
-        zero = jnp.zeros((n, tr.task.action_size))
-        s = jax.lax.scan(lambda s, _: (env.step(s, zero), None), s, None, length=10)[0]
-        act = jnp.full((n, tr.task.action_size), c)
-        return jax.lax.scan(lambda s, _: (env.step(s, act), s.reward), s, None, length=horizon)[1][1:, 0].sum()
+        def run(s, action, length):
+            def one(s, _):
+                s = env.step(s, jnp.full((n, tr.task.action_size), action))
+                return s, s.reward
+
+            return jax.lax.scan(one, s, None, length=length)
+
+        s10, _ = run(env.reset(jax.random.PRNGKey(5)), jnp.float32(a.action), 10)
+        return run(s10, c, horizon)[1][:, 0].sum()
 
     for c in (-1.0, -0.5, 0.0, 0.5, 1.0):
         img, real = float(imagined(jnp.float32(c))), float(real_sum(jnp.float32(c)))
