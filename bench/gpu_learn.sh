@@ -6,10 +6,7 @@
 # metrics.jsonl, curves.png) and $OUT/learn.txt (eval returns per run and step).
 set -uo pipefail
 cd "$(dirname "$0")/.."
-if ! python3 -c "import mujoco.mjx" 2>/dev/null; then
-  site=$(mktemp -d) && python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target "$site" .whl/*.whl && export PYTHONPATH="$PWD:$site" || exit 1
-fi
-export PYTHONPATH="${PYTHONPATH:-$PWD}" ELVIS_ASSETS="$PWD/.assets" XLA_PYTHON_CLIENT_PREALLOCATE=false
+source bench/gpu_env.sh
 OUT="${OUT:-bench/out}"; runs=/tmp/learn_runs; mkdir -p "$OUT" "$runs"
 COMMON="${COMMON:-}"
 summary() {

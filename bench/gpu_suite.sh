@@ -7,10 +7,7 @@
 # on a warm machine between back-to-back device calls. Needs .whl/ and .assets/ carried.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-if ! python3 -c "import mujoco.mjx" 2>/dev/null; then
-  site=$(mktemp -d) && python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target "$site" .whl/*.whl && export PYTHONPATH="$PWD:$site" || exit 1
-fi
-export PYTHONPATH="${PYTHONPATH:-$PWD}" ELVIS_ASSETS="$PWD/.assets" XLA_PYTHON_CLIENT_PREALLOCATE=false
+source bench/gpu_env.sh
 export JAX_COMPILATION_CACHE_DIR=/tmp/elvis_xla_cache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0
 OUT="${OUT:-bench/out}"; mkdir -p "$OUT"
 which=("$@"); [ ${#which[@]} -eq 0 ] && which=(envs render model planner train)

@@ -277,7 +277,7 @@ class Task:
         finite &= jnp.isfinite(reward)
         # Fall back to the previous state, with any non-finite number in it zeroed (the input itself
         # may be the bad one): the episode ends here and BatchedEnv resets it on the next step.
-        data = jax.tree.map(lambda new, old: jnp.where(finite, new, _finite(old)), data, state.data)
+        data = keep_finite(finite, data, state.data)
         reward = jnp.where(finite, reward, 0.0)
         rng, k_obs = jax.random.split(state.rng)
         obs, dropped = self.observe(data, info, k_obs)
@@ -393,6 +393,12 @@ def _finite(x):
     if jnp.issubdtype(x.dtype, jnp.floating):
         return jnp.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
     return x
+
+
+def keep_finite(finite: jax.Array, new, old):
+    """The non-finite guard of a step: `new` where `finite` (bool []), else `old` with every NaN and
+    +-inf zeroed (the previous state may itself be the bad one), leaf by leaf over a pytree."""
+    return jax.tree.map(lambda n, o: jnp.where(finite, n, _finite(o)), new, old)
 
 
 def sensor_slice(model: mujoco.MjModel, name: str) -> slice:

@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from tasks.base import EnvState, _finite
+from tasks.base import EnvState, keep_finite
 
 
 @dataclasses.dataclass(frozen=True)
@@ -255,7 +255,7 @@ class SandSpray:
         data, _ = jax.lax.scan(control, state.data, None, length=self.action_repeat)
         reward = self.reward_between(state.data, data)
         finite = jnp.all(jnp.isfinite(data.height)) & jnp.all(jnp.isfinite(data.qpos))
-        data = jax.tree.map(lambda new, old: jnp.where(finite, new, _finite(old)), data, state.data)
+        data = keep_finite(finite, data, state.data)
         reward = jnp.where(finite, reward, 0.0)
         rng, k_obs = jax.random.split(state.rng)
         obs, dropped = self.observe(data, state.info, k_obs)
