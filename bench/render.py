@@ -24,26 +24,22 @@ from tasks.batched import BatchedEnv  # noqa: E402
 
 
 def states(name: str, n: int):
+    """(env, its jitted step, a batch of n distinct states: reset + 20 random agent steps). The
+    steps run as a Python loop over the same jitted `env.step` that the physics column times, so
+    only one env-step program is compiled (at 4096 envs a scanned roll-out doubled compile time)."""
     env = BatchedEnv(tasks.make(name, obs_type="state"), n)
-
-    @jax.jit
-    def roll(key):
-        s = env.reset(key)
-
-        def body(s, k):
-            return env.step(s, jax.random.uniform(k, (n, env.action_size), minval=-1, maxval=1)), None
-
-        return jax.lax.scan(body, s, jax.random.split(key, 20))[0]
-
-    return env, roll(jax.random.PRNGKey(0))
+    step = jax.jit(env.step)
+    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    for k in jax.random.split(jax.random.PRNGKey(1), 20):
+        s = step(s, jax.random.uniform(k, (n, env.action_size), minval=-1, maxval=1))
+    return env, step, s
 
 
 def measure(name: str, n: int, reps: int):
-    env, s = states(name, n)
+    env, step, s = states(name, n)
     r = tasks.make(name, obs_type="pixels").renderer
     render = jax.jit(lambda d: jax.vmap(r.rgb)(d))
     c, t_render, _ = timed(render, s.data, repeats=reps)
-    step = jax.jit(env.step)
     a = jax.numpy.zeros((n, env.action_size))
     _, t_phys, _ = timed(step, s, a, repeats=reps)
     return n / t_render, t_render / t_phys, c
