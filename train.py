@@ -124,7 +124,8 @@ def run(cfg, log=print) -> dict:
     log(
         f"task {cfg.task}: {cfg.num_envs} envs on {len(trainer.mesh.devices)} {jax.devices()[0].platform} device(s); "
         f"replay {cfg.replay_capacity} transitions = {trainer.replay_bytes / 2**20:.0f} MiB on device; "
-        f"replay ratio {cfg.replay_ratio:.0f} sequence steps per env step"
+        f"replay ratio {cfg.replay_ratio:.0f} sequence steps per env step; "
+        f"updates {'after each chunk (host)' if trainer.host_updates else 'inside the chunk scan'}"
     )
     ckpt = Checkpointer(logdir / "checkpoints", cfg.keep_checkpoints, cfg.checkpoint_replay)
     t0 = time.time()
@@ -135,7 +136,6 @@ def run(cfg, log=print) -> dict:
     logdir.mkdir(parents=True, exist_ok=True)
     (logdir / "config.json").write_text(cfg.to_json())
     logger = outputs.MetricsLogger(logdir, cfg.tensorboard)
-    chunk = jax.jit(trainer.chunk, donate_argnums=0)
     evaluate = jax.jit(trainer.evaluate)
     steps_per_chunk = cfg.chunk_steps * cfg.num_envs
     env_steps = int(carry.env_steps)
@@ -177,8 +177,7 @@ def run(cfg, log=print) -> dict:
 
     while env_steps < cfg.steps:
         t = time.time()
-        carry, summary = chunk(carry)
-        summary = jax.tree.map(float, summary)
+        carry, summary = trainer.run_chunk(carry)
         dt = time.time() - t
         if compile_s is None and not cfg.resume:
             compile_s = dt

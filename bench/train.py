@@ -30,8 +30,8 @@ from elvis_mjx.loop import make_trainer  # noqa: E402
 from elvis_mjx.policy import act  # noqa: E402
 
 
-def measure(preset, task, agent, ratio, num_envs, chunk, **kw):
-    base = make_config(preset, task=task, agent=agent, num_envs=num_envs)
+def measure(preset, task, agent, ratio, num_envs, chunk, batch_size=None, **kw):
+    base = make_config(preset, task=task, agent=agent, num_envs=num_envs, batch_size=batch_size)
     upd = max(1, round(ratio * num_envs / (base.batch_size * base.seq_len)))
     planner = "none" if agent == "dreamerv3" else base.planner
     cfg = base.replace(
@@ -47,15 +47,12 @@ def measure(preset, task, agent, ratio, num_envs, chunk, **kw):
     carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
     # Warm-up: enough loop steps that the replay holds one sequence per env, plus compile.
     warm_cfg_steps = max(chunk, cfg.seq_len + 1)
-    chunk_fn = jax.jit(tr.chunk, donate_argnums=0)
     t = time.perf_counter()
     for _ in range(-(-warm_cfg_steps // chunk)):
-        carry, s = chunk_fn(carry)
-    jax.block_until_ready(s)
+        carry, s = tr.run_chunk(carry)  # run_chunk returns host floats: the work is done
     compile_s = time.perf_counter() - t
     t = time.perf_counter()
-    carry, s = chunk_fn(carry)
-    jax.block_until_ready(s)
+    carry, s = tr.run_chunk(carry)
     sec = time.perf_counter() - t
     sps = chunk * num_envs / sec
     trained = float(s["train/update_phases"])
@@ -74,18 +71,27 @@ def measure(preset, task, agent, ratio, num_envs, chunk, **kw):
     _, t_env, _ = timed(jax.jit(env.step), e, jnp.zeros((num_envs, tr.task.action_size)))
     batch_keys = jax.random.split(k, upd)
 
-    @jax.jit
-    def updates(agent_state, replay):
-        def one(st, kk):
-            k1, k2 = jax.random.split(kk)
-            return tr.agent.update(st, RB.sample(replay, k1, cfg.batch_size, cfg.seq_len), k2)[0], None
+    def one(st, kk, replay):
+        k1, k2 = jax.random.split(kk)
+        return tr.agent.update(st, RB.sample(replay, k1, cfg.batch_size, cfg.seq_len), k2)[0]
 
-        return jax.lax.scan(one, agent_state, batch_keys)[0].updates
+    if tr.host_updates:  # as run_chunk does it: one top-level call per update
+        one_jit = jax.jit(one)
+
+        def updates(agent_state, replay):
+            for kk in batch_keys:
+                agent_state = one_jit(agent_state, kk, replay)
+            return agent_state.updates
+    else:
+
+        @jax.jit
+        def updates(agent_state, replay):
+            return jax.lax.scan(lambda st, kk: (one(st, kk, replay), None), agent_state, batch_keys)[0].updates
 
     _, t_upd, _ = timed(updates, carry.agent, carry.replay)
     per_step = sec / chunk
     return [
-        agent,
+        agent + (" (host updates)" if tr.host_updates else ""),
         task,
         num_envs,
         f"{cfg.replay_ratio:.0f} ({upd} x {cfg.batch_size}x{cfg.seq_len})",
@@ -106,12 +112,13 @@ def main():
     p.add_argument("--ratios", nargs="*", type=float, default=[512, 2048])
     p.add_argument("--num-envs", type=int, default=16)
     p.add_argument("--chunk", type=int, default=50, help="loop steps in the timed chunk")
+    p.add_argument("--batch-size", type=int, default=None, help="sequences per update (default: the preset's)")
     a = p.parse_args()
     rows = []
     for task in a.tasks:
         for agent in a.agents:
             for ratio in a.ratios:
-                rows.append(measure(a.preset, task, agent, ratio, a.num_envs, a.chunk))
+                rows.append(measure(a.preset, task, agent, ratio, a.num_envs, a.chunk, a.batch_size))
                 print(rows[-1], flush=True)
     header = [
         "agent",

@@ -37,6 +37,12 @@ class Config:
     seq_len: int = _f(64, "sequence length per update")
     train_every: int = _f(1, "loop steps between update phases")
     updates_per_train: int = _f(1, "gradient updates per update phase")
+    update_placement: str = _f(
+        "auto",
+        "where update phases run: scan (inside the chunk's lax.scan, as DESIGN.md's data flow) | host "
+        "(the chunk's due updates as top-level jitted calls right after it; XLA:CPU runs an update ~3x "
+        "slower inside lax.scan) | auto (host on CPU, scan on GPU/TPU)",
+    )
     # -- world model
     deter: int = _f(512, "GRU memory size")
     stoch: int = _f(32, "categorical latents")
@@ -96,6 +102,8 @@ class Config:
             errors.append(f"lambda_mode must be ucb or fixed, got {self.lambda_mode!r}")
         if self.lambda_schedule not in ("linear", "sigmoid"):
             errors.append(f"lambda_schedule must be linear or sigmoid, got {self.lambda_schedule!r}")
+        if self.update_placement not in ("auto", "scan", "host"):
+            errors.append(f"update_placement must be auto, scan or host, got {self.update_placement!r}")
         if self.dtype not in ("float32", "bfloat16"):
             errors.append(f"dtype must be float32 or bfloat16, got {self.dtype!r}")
         for name in (
@@ -157,6 +165,7 @@ RESUMABLE_FIELDS = frozenset(
         "rollouts",
         "tensorboard",
         "keep_checkpoints",
+        "update_placement",  # same updates, other placement: results differ only by timing of data
     }
 )
 

@@ -8,7 +8,11 @@ Each scan step, for all B envs at once:
 Between chunks (Python): logging, evaluation, checkpoints, videos and rollout files (`train.py`).
 
 `make_trainer(cfg)` returns a `Trainer` of pure functions: `init(key)`, `chunk(carry)`,
-`evaluate(carry, key)`; all state lives in the `TrainCarry` pytree.
+`evaluate(carry, key)`; all state lives in the `TrainCarry` pytree. `Trainer.run_chunk(carry)` is
+what a caller steps: the jitted chunk, plus, with `update_placement` host, the update phases that
+fell due during the chunk, run after it as top-level jitted updates (same number, same batches
+from the replay, but after the chunk's last env step rather than interleaved). XLA:CPU runs an
+update ~3x slower inside a loop body (docs/RESULTS.md), so CPU runs default to host placement.
 """
 
 from __future__ import annotations
@@ -104,6 +108,8 @@ class Trainer:
     replay_bytes: int
     env: BatchedEnv  # the training envs (benchmarks time their step alone)
     agent: object  # the learner (agent.Agent)
+    host_updates: bool  # update phases run after each chunk as top-level calls (not in its scan)
+    run_chunk: Callable  # (carry) -> (carry, summary floats); Python, not jittable; donates carry
 
 
 def _env_sharding(mesh: Mesh, tree, axis: int):
@@ -142,6 +148,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
     agent = make_agent(wm_cfg, ac_cfg, opt_cfg)
     nets = agent.nets
     use_planner = cfg.agent == "elvis" and cfg.planner == "gmm"
+    host_updates = cfg.update_placement == "host" or (cfg.update_placement == "auto" and devices[0].platform == "cpu")
     obs_shape = task.observation_shape
     nbytes = RB.check_fits(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size)
 
@@ -157,13 +164,14 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             loop_steps=jnp.int32(0),
         )
 
+    def update_once(agent_state, replay, key):
+        k_s, k_u = jax.random.split(key)
+        return agent.update(agent_state, RB.sample(replay, k_s, cfg.batch_size, cfg.seq_len), k_u)
+
     def update_phase(agent_state, replay, key):
         def one(carry, k):
             st, _ = carry
-            k_s, k_u = jax.random.split(k)
-            batch = RB.sample(replay, k_s, cfg.batch_size, cfg.seq_len)
-            st, m = agent.update(st, batch, k_u)
-            return (st, m), None
+            return update_once(st, replay, k), None
 
         dummy = _zero_metrics()
         (agent_state, metrics), _ = jax.lax.scan(
@@ -217,11 +225,14 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             & (RB.size(replay) >= cfg.seq_len)
             & (cfg.updates_per_train > 0)
         )
-        agent_state, metrics = jax.lax.cond(
-            should_train,
-            lambda: update_phase(carry.agent, replay, k_upd),
-            lambda: (carry.agent, _zero_metrics()),
-        )
+        if host_updates:  # counted here ("trained"), run after the chunk by run_chunk
+            agent_state, metrics = carry.agent, _zero_metrics()
+        else:
+            agent_state, metrics = jax.lax.cond(
+                should_train,
+                lambda: update_phase(carry.agent, replay, k_upd),
+                lambda: (carry.agent, _zero_metrics()),
+            )
         finished = new_env.done
         out = {
             "trained": should_train.astype(jnp.float32),
@@ -316,4 +327,39 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         # would keep leaves that alias one buffer (e.g. shared zeros), which donation rejects.
         return jax.jit(lambda c: jax.tree.map(jnp.copy, c), out_shardings=shardings)(carry)
 
-    return Trainer(cfg, task, nets, plan_cfg, use_planner, mesh, init, chunk, evaluate, shard, nbytes, env, agent)
+    chunk_jit = jax.jit(chunk, donate_argnums=0)
+    update_jit = jax.jit(update_once, donate_argnums=0)
+
+    def run_chunk(carry: TrainCarry):
+        carry, summary = chunk_jit(carry)
+        if host_updates:
+            n = int(summary["train/update_phases"]) * cfg.updates_per_train
+            # Keys from the carry's key (already advanced by the chunk): resumes stay exact.
+            keys = jax.random.split(jax.random.fold_in(carry.key, 1), max(n, 1))
+            agent_state, metrics = carry.agent, []
+            for i in range(n):
+                agent_state, m = update_jit(agent_state, carry.replay, keys[i])
+                metrics.append(m)
+            carry = carry.replace(agent=agent_state)
+            if metrics:
+                summary.update({k: jnp.mean(jnp.stack([m[k] for m in metrics])) for k in metric_shapes["names"]})
+            summary["train/updates_skipped_total"] = carry.agent.skipped.astype(jnp.float32)
+        return carry, jax.tree.map(float, summary)
+
+    return Trainer(
+        cfg,
+        task,
+        nets,
+        plan_cfg,
+        use_planner,
+        mesh,
+        init,
+        chunk,
+        evaluate,
+        shard,
+        nbytes,
+        env,
+        agent,
+        host_updates,
+        run_chunk,
+    )

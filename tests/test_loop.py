@@ -88,13 +88,17 @@ def test_resume_reproduces_the_uninterrupted_run(full_run, tmp_path):
         assert split[200][k] == pytest.approx(v, rel=1e-6, abs=1e-6), k
 
 
-def test_nonfinite_update_is_skipped_and_counted(cache_env):
+@pytest.mark.parametrize("placement", ["scan", "host"])
+def test_nonfinite_update_is_skipped_and_counted(cache_env, placement):
     from elvis_mjx.loop import make_trainer
 
-    cfg = make_config("tiny", task=TASK, num_envs=4, chunk_steps=25, episode_length=25, seed_steps=0)
+    cfg = make_config(
+        "tiny", task=TASK, num_envs=4, chunk_steps=25, episode_length=25, seed_steps=0, update_placement=placement
+    )
     tr = make_trainer(cfg)
+    assert tr.host_updates == (placement == "host")
     carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
-    chunk = jax.jit(tr.chunk, donate_argnums=0)
+    chunk = tr.run_chunk
     carry, _ = chunk(carry)  # fills 25 rows per env (>= seq_len 16), trains on the last steps
     before = jax.tree.map(np.asarray, carry.agent.params)
     # Poison every stored reward: every sampled batch now has a NaN reward target.
@@ -104,7 +108,7 @@ def test_nonfinite_update_is_skipped_and_counted(cache_env):
     skipped0 = int(carry.agent.skipped)
     carry, summary = chunk(carry)
     assert int(carry.agent.skipped) > skipped0
-    assert float(summary["train/updates_skipped_total"]) == int(carry.agent.skipped)
+    assert summary["train/updates_skipped_total"] == int(carry.agent.skipped)
     after = jax.tree.map(np.asarray, carry.agent.params)
     assert all(np.isfinite(x).all() for x in jax.tree.leaves(after))
     # Every update in that chunk was skipped, so the parameters did not move.
