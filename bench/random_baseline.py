@@ -27,9 +27,10 @@ def main():
     p.add_argument("--episode-length", type=int, default=500)
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--action-repeat", type=int, default=2, help="control steps per agent step (DMC: 2)")
     p.add_argument("--constant", nargs="*", type=float, default=None, help="constant actions to evaluate instead")
     a = p.parse_args()
-    env = BatchedEnv(tasks.make(a.task, obs_type="state", episode_length=a.episode_length), a.episodes)
+    env = BatchedEnv(tasks.make(a.task, obs_type="state", episode_length=a.episode_length, action_repeat=a.action_repeat), a.episodes)
 
     shape = (a.episodes, env.action_size)
 
@@ -49,7 +50,8 @@ def main():
     for name, c, use in policies:
         r = np.asarray(run(jax.random.PRNGKey(a.seed), jnp.float32(c), use))
         print(
-            f"{a.task}, {a.episode_length}-step episodes, {name}, {a.episodes} episodes: "
+            f"{a.task}, {a.episode_length}-step episodes, action repeat {a.action_repeat}, {name}, "
+            f"{a.episodes} episodes: "
             f"return {r.mean():.1f} ± {r.std():.1f} (min {r.min():.1f}, max {r.max():.1f})"
         )
 
