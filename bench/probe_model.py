@@ -25,6 +25,7 @@ import numpy as np  # noqa: E402
 from elvis_mjx.checkpoint import Checkpointer  # noqa: E402
 from elvis_mjx.config import Config  # noqa: E402
 from elvis_mjx.loop import make_trainer  # noqa: E402
+from elvis_mjx.policy import make_world_model_score  # noqa: E402
 from elvis_mjx.rssm import WorldModel, features, imagine_actions, initial_belief  # noqa: E402
 
 
@@ -88,9 +89,16 @@ def main():
         s10, _ = run(env.reset(jax.random.PRNGKey(5)), jnp.float32(a.action), 10)
         return run(s10, c, horizon)[1][:, 0].sum()
 
-    for c in (-1.0, -0.5, 0.0, 0.5, 1.0):
+    # What the planner sees: its score (the shared λ-return G_0 over the planning horizon, with the
+    # critics' bootstrap) of the same constant sequences, from the same belief.
+    consts = jnp.array([-1.0, -0.5, 0.0, 0.5, 1.0])
+    b10_one = jax.tree.map(lambda x: x[0], b10)
+    score = make_world_model_score(nets, params, carry.agent.norms, b10_one, jax.random.PRNGKey(2))
+    seqs = jnp.broadcast_to(consts[:, None, None], (5, cfg.horizon, tr.task.action_size))
+    g0 = np.asarray(jax.jit(score)(seqs))
+    for c, g in zip(consts.tolist(), g0, strict=True):
         img, real = float(imagined(jnp.float32(c))), float(real_sum(jnp.float32(c)))
-        print(f"  action {c:+.1f}: imagined {img:7.2f}   real {real:7.2f}")
+        print(f"  action {c:+.1f}: imagined {img:7.2f}   real {real:7.2f}   planner G_0 (H={cfg.horizon}) {g:7.3f}")
 
 
 if __name__ == "__main__":

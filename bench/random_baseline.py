@@ -30,7 +30,8 @@ def main():
     p.add_argument("--action-repeat", type=int, default=2, help="control steps per agent step (DMC: 2)")
     p.add_argument("--constant", nargs="*", type=float, default=None, help="constant actions to evaluate instead")
     a = p.parse_args()
-    env = BatchedEnv(tasks.make(a.task, obs_type="state", episode_length=a.episode_length, action_repeat=a.action_repeat), a.episodes)
+    task = tasks.make(a.task, obs_type="state", episode_length=a.episode_length, action_repeat=a.action_repeat)
+    env = BatchedEnv(task, a.episodes)
 
     shape = (a.episodes, env.action_size)
 

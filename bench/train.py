@@ -27,7 +27,6 @@ from bench.common import print_table, save, timed  # noqa: E402
 from elvis_mjx import replay as RB  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.loop import make_trainer  # noqa: E402
-from elvis_mjx.policy import act  # noqa: E402
 
 
 def measure(preset, task, agent, ratio, num_envs, chunk, batch_size=None, **kw):
@@ -59,21 +58,18 @@ def measure(preset, task, agent, ratio, num_envs, chunk, batch_size=None, **kw):
 
     # Breakdown on the same state.
     e = carry.env
-    params, norms = carry.agent.params, carry.agent.norms
     k = jax.random.PRNGKey(3)
-    act_fn = jax.jit(
-        lambda a_state, obs, first, key: act(
-            tr.nets, tr.plan_cfg, tr.use_planner, params, norms, a_state, obs, first, key, 0.3, True
-        )[0]
-    )
+    agent_state = carry.agent
+    act_fn = jax.jit(lambda a_st, obs, first, key: tr.acting.act(agent_state, a_st, obs, first, key, 0.3, True)[0])
     _, t_act, _ = timed(act_fn, carry.act, e.obs, e.first, k)
     env = tr.env
     _, t_env, _ = timed(jax.jit(env.step), e, jnp.zeros((num_envs, tr.task.action_size)))
     batch_keys = jax.random.split(k, upd)
+    bs, sl = tr.acting.batch_size, tr.acting.seq_len
 
     def one(st, kk, replay):
         k1, k2 = jax.random.split(kk)
-        return tr.agent.update(st, RB.sample(replay, k1, cfg.batch_size, cfg.seq_len), k2)[0]
+        return tr.agent.update(st, RB.sample(replay, k1, bs, sl), k2)[0]
 
     if tr.host_updates:  # as run_chunk does it: one top-level call per update
         one_jit = jax.jit(one)
@@ -94,7 +90,7 @@ def measure(preset, task, agent, ratio, num_envs, chunk, batch_size=None, **kw):
         agent + (" (host updates)" if tr.host_updates else ""),
         task,
         num_envs,
-        f"{cfg.replay_ratio:.0f} ({upd} x {cfg.batch_size}x{cfg.seq_len})",
+        f"{upd * bs * sl / num_envs:.0f} ({upd} x {bs}x{sl})",
         sps,
         f"{t_act / per_step:.0%}",
         f"{t_env / per_step:.0%}",
@@ -108,7 +104,7 @@ def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--preset", default="paper")
     p.add_argument("--tasks", nargs="*", default=["cheetah_run"])
-    p.add_argument("--agents", nargs="*", default=["elvis", "dreamerv3"])
+    p.add_argument("--agents", nargs="*", default=["elvis", "dreamerv3", "tdmpc2"])
     p.add_argument("--ratios", nargs="*", type=float, default=[512, 2048])
     p.add_argument("--num-envs", type=int, default=16)
     p.add_argument("--chunk", type=int, default=50, help="loop steps in the timed chunk")

@@ -18,7 +18,7 @@ from flax import linen as nn
 from flax import struct
 
 from elvis_mjx import returns as R
-from elvis_mjx.networks import MLP, TwoHot
+from elvis_mjx.networks import MLP, TwoHot, ensemble
 from elvis_mjx.rssm import Belief, WorldModel, WorldModelConfig, features
 
 
@@ -81,15 +81,7 @@ class Critics(nn.Module):
 
     @nn.compact
     def __call__(self, feat):
-        ens = nn.vmap(
-            MLP,
-            variable_axes={"params": 0},
-            split_rngs={"params": True},
-            in_axes=None,
-            out_axes=0,
-            axis_size=self.critics,
-        )
-        return ens(self.hidden, self.layers, self.num_bins, self.dtype, 0.0)(feat)
+        return ensemble(MLP, self.critics)(self.hidden, self.layers, self.num_bins, self.dtype, 0.0)(feat)
 
 
 def sample_action(mean, std, key):

@@ -19,7 +19,11 @@ def _f(default, help: str, **kw):
 class Config:
     # -- run
     task: str = _f("cartpole_balance", "task name (python -c 'import tasks; print(tasks.names())')")
-    agent: str = _f("elvis", "agent: elvis (planner + actor-critic) | dreamerv3 (actor only, one critic, fixed lambda)")
+    agent: str = _f(
+        "elvis",
+        "agent: elvis (planner + actor-critic) | dreamerv3 (actor only, one critic, fixed lambda) | "
+        "tdmpc2 (TD-MPC2: 3 stacked frames, SimNorm latent, no decoder, MPPI over H=3)",
+    )
     steps: int = _f(100_000, "total agent steps summed over envs")
     num_envs: int = _f(16, "parallel training envs (sharded over local devices)")
     seed: int = _f(0, "PRNG seed")
@@ -77,6 +81,7 @@ class Config:
     policy_samples_min: int = _f(0, "actor candidates in the first mode")
     policy_samples_max: int = _f(0, "actor candidates in the last mode (spread linearly)")
     explore_std: float = _f(0.3, "Gaussian noise on the planner's action while training")
+    tdmpc2_samples: int = _f(512, "tdmpc2: MPPI samples per step (elites = 1/8, policy trajectories = 3/64 of them)")
     # -- evaluation and outputs
     eval_every: int = _f(50_000, "agent steps between evaluations (0 = only at the end)")
     eval_episodes: int = _f(10, "episodes per evaluation (run in parallel)")
@@ -94,8 +99,8 @@ class Config:
             errors.append(f"num_envs must be positive, got {self.num_envs}")
         if self.steps < 1:
             errors.append(f"steps must be >= 1, got {self.steps}")
-        if self.agent not in ("elvis", "dreamerv3"):
-            errors.append(f"agent must be elvis or dreamerv3, got {self.agent!r}")
+        if self.agent not in ("elvis", "dreamerv3", "tdmpc2"):
+            errors.append(f"agent must be elvis, dreamerv3 or tdmpc2, got {self.agent!r}")
         if self.planner not in ("gmm", "none"):
             errors.append(f"planner must be gmm or none, got {self.planner!r}")
         if self.lambda_mode not in ("ucb", "fixed"):
@@ -119,6 +124,7 @@ class Config:
             "critics",
             "imag_horizon",
             "eval_episodes",
+            "tdmpc2_samples",
         ):
             if getattr(self, name) < 1:
                 errors.append(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -195,6 +201,7 @@ PRESETS: dict[str, dict] = {
         samples=16,
         iterations=2,
         elites=4,
+        tdmpc2_samples=48,
         eval_every=1_000,
         eval_episodes=2,
         checkpoint_every=1_000,

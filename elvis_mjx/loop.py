@@ -31,6 +31,7 @@ import tasks
 from elvis_mjx import actor_critic as AC
 from elvis_mjx import planner as P
 from elvis_mjx import replay as RB
+from elvis_mjx import tdmpc2 as TD
 from elvis_mjx.agent import AgentState, OptimConfig, make_agent
 from elvis_mjx.config import Config
 from elvis_mjx.policy import ActState, act, init_act_state
@@ -44,7 +45,7 @@ class TrainCarry:
     """Everything a run needs to continue exactly: envs, acting state, replay, learner, key."""
 
     env: EnvState  # [B]
-    act: ActState  # [B]
+    act: ActState  # [B] (tdmpc2.TDMPC2ActState for the tdmpc2 agent)
     replay: RB.Replay
     agent: AgentState
     key: jax.Array
@@ -93,11 +94,87 @@ def model_configs(cfg: Config, action_size: int):
     return wm, ac, plan, opt
 
 
+def tdmpc2_config(cfg: Config, action_size: int, episode_length: int) -> TD.TDMPC2Config:
+    """TD-MPC2's published settings, sized by the run's config: width, conv channels, planner
+    iterations and Q heads follow `hidden`, `depth`, `iterations`, `critics`; its samples follow
+    `tdmpc2_samples` (elites 1/8 and policy trajectories 3/64 of them, its published ratios); the
+    discount is its episode-length heuristic."""
+    n = cfg.tdmpc2_samples
+    denom = episode_length / 5
+    return TD.TDMPC2Config(
+        action_size=action_size,
+        hidden=cfg.hidden,
+        channels=cfg.depth,
+        num_q=max(cfg.critics, 2),
+        iterations=cfg.iterations,
+        num_samples=n,
+        num_elites=max(1, n // 8),
+        num_pi_trajs=max(1, round(n * 3 / 64)),
+        discount=float(min(max((denom - 1) / denom, 0.95), 0.995)),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Acting:
+    """How an agent acts, agent-agnostic for the loop:
+    init_state(n) -> per-env acting state (with `prev_action` [n, A]);
+    act(agent_state, act_state, obs, first, key, explore_std, stochastic) -> (action, act_state, info);
+    recon(agent_state, act_state) -> uint8 [64, 64, 3] of env 0 (its world model's reconstruction);
+    imagine(agent_state, act_state, action_seq [H, A], key) -> uint8 [H, 64, 64, 3] or None."""
+
+    init_state: Callable
+    act: Callable
+    recon: Callable
+    imagine: Callable
+    batch_size: int  # sequences per update
+    seq_len: int  # steps per sequence
+
+
+def _to_uint8(img):
+    return jnp.clip((img + 0.5) * 255.0, 0, 255).astype(jnp.uint8)
+
+
+def _make_acting(cfg: Config, task, nets, plan_cfg, use_planner, td_agent) -> Acting:
+    if td_agent is not None:
+        c = td_agent.cfg
+        return Acting(
+            init_state=td_agent.init_act_state,
+            act=lambda st, a_st, obs, first, key, explore_std, stochastic: td_agent.act(
+                st, a_st, obs, first, key, stochastic
+            ),
+            recon=lambda st, a_st: jnp.zeros(task.observation_shape, jnp.uint8),  # no decoder
+            imagine=lambda st, a_st, seq, key: None,
+            batch_size=max(1, cfg.batch_size * cfg.seq_len // (c.horizon + 1)),
+            seq_len=c.seq_len,
+        )
+
+    def act_fn(st, a_st, obs, first, key, explore_std, stochastic):
+        return act(nets, plan_cfg, use_planner, st.params, st.norms, a_st, obs, first, key, explore_std, stochastic)
+
+    def recon(st, a_st):
+        feat0 = features(jax.tree.map(lambda x: x[0], a_st.belief))
+        return _to_uint8(nets.wm.apply(st.params["wm"], feat0, method=WorldModel.decode))
+
+    def imagine(st, a_st, seq, key):
+        b0 = jax.tree.map(lambda x: x[0:1], a_st.belief)
+        traj = imagine_actions(nets.wm, st.params["wm"], b0, seq[:, None], key, mode=True)
+        return _to_uint8(nets.wm.apply(st.params["wm"], features(traj)[1:, 0], method=WorldModel.decode))
+
+    return Acting(
+        init_state=lambda n: init_act_state(nets, plan_cfg, n),
+        act=act_fn,
+        recon=recon,
+        imagine=imagine,
+        batch_size=cfg.batch_size,
+        seq_len=cfg.seq_len,
+    )
+
+
 @dataclasses.dataclass(frozen=True)
 class Trainer:
     cfg: Config
     task: tasks.Task
-    nets: AC.Nets
+    nets: AC.Nets | None  # ELVIS / DreamerV3 modules (None for tdmpc2)
     plan_cfg: P.PlannerConfig
     use_planner: bool
     mesh: Mesh
@@ -107,7 +184,8 @@ class Trainer:
     shard: Callable
     replay_bytes: int
     env: BatchedEnv  # the training envs (benchmarks time their step alone)
-    agent: object  # the learner (agent.Agent)
+    agent: object  # the learner (agent.Agent or tdmpc2.TDMPC2Agent): init(key), update(state, batch, key)
+    acting: Acting
     host_updates: bool  # update phases run after each chunk as top-level calls (not in its scan)
     run_chunk: Callable  # (carry) -> (carry, summary floats); Python, not jittable; donates carry
 
@@ -145,9 +223,15 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
     eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
     episode_length = task.episode_length
     wm_cfg, ac_cfg, plan_cfg, opt_cfg = model_configs(cfg, task.action_size)
-    agent = make_agent(wm_cfg, ac_cfg, opt_cfg)
-    nets = agent.nets
-    use_planner = cfg.agent == "elvis" and cfg.planner == "gmm"
+    if cfg.agent == "tdmpc2":
+        agent = TD.make_tdmpc2(tdmpc2_config(cfg, task.action_size, episode_length))
+        nets = None
+    else:
+        agent = make_agent(wm_cfg, ac_cfg, opt_cfg)
+        nets = agent.nets
+    use_planner = cfg.agent == "tdmpc2" or (cfg.agent == "elvis" and cfg.planner == "gmm")
+    acting = _make_acting(cfg, task, nets, plan_cfg, use_planner, agent if cfg.agent == "tdmpc2" else None)
+    batch_size, seq_len = acting.batch_size, acting.seq_len
     host_updates = cfg.update_placement == "host" or (cfg.update_placement == "auto" and devices[0].platform == "cpu")
     obs_shape = task.observation_shape
     nbytes = RB.check_fits(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size)
@@ -156,7 +240,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         k_env, k_agent, key = jax.random.split(key, 3)
         return TrainCarry(
             env=env.reset(k_env),
-            act=init_act_state(nets, plan_cfg, cfg.num_envs),
+            act=acting.init_state(cfg.num_envs),
             replay=RB.create(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size),
             agent=agent.init(k_agent),
             key=key,
@@ -166,7 +250,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
 
     def update_once(agent_state, replay, key):
         k_s, k_u = jax.random.split(key)
-        return agent.update(agent_state, RB.sample(replay, k_s, cfg.batch_size, cfg.seq_len), k_u)
+        return agent.update(agent_state, RB.sample(replay, k_s, batch_size, seq_len), k_u)
 
     def update_phase(agent_state, replay, key):
         def one(carry, k):
@@ -202,19 +286,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             return a, carry.act.replace(prev_action=a)
 
         def policy_act(_):
-            a, st, _ = act(
-                nets,
-                plan_cfg,
-                use_planner,
-                carry.agent.params,
-                carry.agent.norms,
-                carry.act,
-                e.obs,
-                e.first,
-                k_act,
-                cfg.explore_std,
-                True,
-            )
+            a, st, _ = acting.act(carry.agent, carry.act, e.obs, e.first, k_act, cfg.explore_std, True)
             return a, st
 
         action, act_state = jax.lax.cond(seed_phase, random_act, policy_act, None)
@@ -222,7 +294,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         should_train = (
             (~seed_phase)
             & (carry.loop_steps % cfg.train_every == 0)
-            & (RB.size(replay) >= cfg.seq_len)
+            & (RB.size(replay) >= seq_len)
             & (cfg.updates_per_train > 0)
         )
         if host_updates:  # counted here ("trained"), run after the chunk by run_chunk
@@ -249,8 +321,8 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
     # Discover the metric names once (abstractly, no compute).
     def _probe():
         st = agent.init(jax.random.PRNGKey(0))
-        rb = RB.create(cfg.num_envs * (cfg.seq_len + 1), cfg.num_envs, obs_shape, task.action_size)
-        batch = RB.sample(rb, jax.random.PRNGKey(0), cfg.batch_size, cfg.seq_len)
+        rb = RB.create(cfg.num_envs * (seq_len + 1), cfg.num_envs, obs_shape, task.action_size)
+        batch = RB.sample(rb, jax.random.PRNGKey(0), batch_size, seq_len)
         return agent.update(st, batch, jax.random.PRNGKey(1))[1]
 
     metric_shapes["names"] = sorted(jax.eval_shape(_probe).keys())
@@ -272,23 +344,17 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
 
     def evaluate(carry: TrainCarry, key):
         """eval_episodes full episodes in parallel, planner in eval mode (no exploration noise)."""
-        params, norms = carry.agent.params, carry.agent.norms
         k_env, key = jax.random.split(key)
         e0 = eval_env.reset(k_env)
-        a0 = init_act_state(nets, plan_cfg, cfg.eval_episodes)
+        a0 = acting.init_state(cfg.eval_episodes)
 
         def step(c, k):
             e, a_state = c
             k_act, k_img = jax.random.split(k)
-            action, a_new, info = act(
-                nets, plan_cfg, use_planner, params, norms, a_state, e.obs, e.first, k_act, 0.0, False
-            )
-            feat0 = features(jax.tree.map(lambda x: x[0], a_new.belief))
-            recon = nets.wm.apply(params["wm"], feat0, method=WorldModel.decode)
-            recon = jnp.clip((recon + 0.5) * 255.0, 0, 255).astype(jnp.uint8)
+            action, a_new, info = acting.act(carry.agent, a_state, e.obs, e.first, k_act, 0.0, False)
             rec = {
                 "obs": e.obs[0],
-                "recon": recon,
+                "recon": acting.recon(carry.agent, a_new),
                 "qpos": e.data.qpos[0],
                 "qvel": e.data.qvel[0],
                 "reward": e.reward[0],
@@ -298,11 +364,9 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
                 rec["height"] = e.data.height[0]
             if use_planner:
                 rec.update({k: v[0] for k, v in info.items()})
-                best = info["mean"][0, info["best_mode"][0]]
-                b0 = jax.tree.map(lambda x: x[0:1], a_new.belief)
-                traj = imagine_actions(nets.wm, params["wm"], b0, best[:, None], k_img, mode=True)
-                img = nets.wm.apply(params["wm"], features(traj)[1:, 0], method=WorldModel.decode)
-                rec["imagined"] = jnp.clip((img + 0.5) * 255.0, 0, 255).astype(jnp.uint8)
+                imagined = acting.imagine(carry.agent, a_new, info["mean"][0, info["best_mode"][0]], k_img)
+                if imagined is not None:
+                    rec["imagined"] = imagined
             e_new = eval_env.step(e, action)
             return (e_new, a_new), rec
 
@@ -360,6 +424,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         nbytes,
         env,
         agent,
+        acting,
         host_updates,
         run_chunk,
     )

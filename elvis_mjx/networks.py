@@ -71,6 +71,19 @@ class MLP(nn.Module):
         return x.astype(jnp.float32)
 
 
+def ensemble(module: type[nn.Module], size: int):
+    """`size` independent copies of `module` (stacked params, one call): outputs gain a leading
+    axis [size, ...]; every copy sees the same inputs."""
+    return nn.vmap(
+        module,
+        variable_axes={"params": 0},
+        split_rngs={"params": True},
+        in_axes=None,
+        out_axes=0,
+        axis_size=size,
+    )
+
+
 class Encoder(nn.Module):
     """uint8 [..., 64, 64, 3] -> float [..., 16 * depth] (4 stride-2 convs, LayerNorm, SiLU)."""
 
