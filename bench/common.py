@@ -30,6 +30,14 @@ def timed(fn, *args, repeats: int = 3):
     return compile_s, best, out
 
 
+def xla_flops(fn, *args) -> float:
+    """FLOPs of one call of `fn` (jitted here if it is not) as XLA's cost analysis counts them."""
+    jitted = fn if hasattr(fn, "lower") else jax.jit(fn)
+    cost = jitted.lower(*args).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    return float((cost or {}).get("flops", float("nan")))
+
+
 def print_table(title: str, header: list[str], rows: list[list]) -> str:
     def cell(v):
         if isinstance(v, float):

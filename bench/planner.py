@@ -20,7 +20,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from bench.common import print_table, save, timed  # noqa: E402
+from bench.common import print_table, save, timed, xla_flops  # noqa: E402
 from elvis_mjx.agent import make_agent  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.loop import model_configs  # noqa: E402
@@ -57,9 +57,7 @@ def measure(preset, num_envs, modes, samples, horizon, iterations, steps, action
         return jax.lax.scan(one, a_state, jax.random.split(key, steps))[1]
 
     c, sec, _ = timed(run, a0, jax.random.PRNGKey(2))
-    cost = jax.jit(one).lower(a0, jax.random.PRNGKey(0)).compile().cost_analysis()
-    cost = cost[0] if isinstance(cost, list) else cost
-    flops = float((cost or {}).get("flops", float("nan")))
+    flops = xla_flops(one, a0, jax.random.PRNGKey(0))
     per_act = sec / steps
     kind = jax.devices()[0].device_kind
     peak = peak_for(kind)

@@ -1,4 +1,5 @@
-"""Agent env steps/s of the full training loop (one jitted chunk), with a breakdown and compile time.
+"""Agent env steps/s of the full training loop (one jitted chunk), with a breakdown, each agent's
+FLOPs per env step (acting) and per update, and compile time.
 
     python bench/train.py                                    # paper preset, 16 envs, cheetah_run
     python bench/train.py --agents elvis dreamerv3 --ratios 512 2048
@@ -23,7 +24,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from bench.common import print_table, save, timed  # noqa: E402
+from bench.common import print_table, save, timed, xla_flops  # noqa: E402
 from elvis_mjx import replay as RB  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.loop import make_trainer  # noqa: E402
@@ -86,6 +87,9 @@ def measure(preset, task, agent, ratio, num_envs, chunk, batch_size=None, **kw):
 
     _, t_upd, _ = timed(updates, carry.agent, carry.replay)
     per_step = sec / chunk
+    # FLOPs (XLA's count): acting per env step, and one update.
+    act_flops = xla_flops(act_fn, carry.act, e.obs, e.first, k) / num_envs
+    upd_flops = xla_flops(one, carry.agent, k, carry.replay)
     return [
         agent + (" (host updates)" if tr.host_updates else ""),
         task,
@@ -95,6 +99,8 @@ def measure(preset, task, agent, ratio, num_envs, chunk, batch_size=None, **kw):
         f"{t_act / per_step:.0%}",
         f"{t_env / per_step:.0%}",
         f"{t_upd / per_step:.0%}",
+        act_flops / 1e9,
+        upd_flops / 1e9,
         compile_s,
         f"{trained:.0f}/{chunk}",
     ]
@@ -125,6 +131,8 @@ def main():
         "acting",
         "env+render",
         "updates",
+        "GFLOP/env step (acting)",
+        "GFLOP/update",
         "warm-up+compile s",
         "trained steps",
     ]
