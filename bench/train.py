@@ -25,7 +25,6 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from bench.common import print_table, save, timed, xla_flops  # noqa: E402
-from elvis_mjx import replay as RB  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.loop import make_trainer  # noqa: E402
 
@@ -69,8 +68,7 @@ def measure(preset, task, agent, ratio, num_envs, chunk, batch_size=None, **kw):
     bs, sl = tr.acting.batch_size, tr.acting.seq_len
 
     def one(st, kk, replay):
-        k1, k2 = jax.random.split(kk)
-        return tr.agent.update(st, RB.sample(replay, k1, bs, sl), k2)[0]
+        return tr.update(st, replay, kk)[0]
 
     if tr.host_updates:  # as run_chunk does it: one top-level call per update
         one_jit = jax.jit(one)

@@ -56,6 +56,21 @@ def _tree_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
+def guarded_step(state: AgentState, grads, loss, params, opt, norms) -> tuple[AgentState, jax.Array]:
+    """The next AgentState from an update's new params/opt/norms, or `state` unchanged (counted in
+    `skipped`) if `grads` or `loss` holds a non-finite number. Returns (state, finite bool [])."""
+    finite = _tree_finite(grads) & jnp.isfinite(loss)
+    pick = lambda new, old: jax.tree.map(lambda a, b: jnp.where(finite, a, b), new, old)
+    new_state = AgentState(
+        params=pick(params, state.params),
+        opt=pick(opt, state.opt),
+        norms=pick(norms, state.norms),
+        updates=state.updates + finite.astype(jnp.int32),
+        skipped=state.skipped + (~finite).astype(jnp.int32),
+    )
+    return new_state, finite
+
+
 def make_agent(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig, opt_cfg: OptimConfig) -> Agent:
     nets = AC.make_nets(wm_cfg, ac_cfg)
     optims = {
@@ -104,7 +119,6 @@ def make_agent(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig, opt_cfg: 
         )(params["critic"])
 
         grads = {"wm": wm_grads, "actor": a_grads, "critic": c_grads}
-        finite = _tree_finite(grads) & jnp.isfinite(wm_loss + a_loss + c_loss)
         new_params, new_opt = dict(params), dict(state.opt)
         for k, opt in optims.items():
             upd, new_opt[k] = opt.update(grads[k], state.opt[k], params[k])
@@ -113,14 +127,7 @@ def make_agent(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig, opt_cfg: 
         new_params["slow_critic"] = jax.tree.map(
             lambda s, c: (1 - rate) * s + rate * c, params["slow_critic"], new_params["critic"]
         )
-        pick = lambda new, old: jax.tree.map(lambda a, b: jnp.where(finite, a, b), new, old)
-        new_state = AgentState(
-            params=pick(new_params, params),
-            opt=pick(new_opt, state.opt),
-            norms=pick(aux["norms"], state.norms),
-            updates=state.updates + finite.astype(jnp.int32),
-            skipped=state.skipped + (~finite).astype(jnp.int32),
-        )
+        new_state, finite = guarded_step(state, grads, wm_loss + a_loss + c_loss, new_params, new_opt, aux["norms"])
         metrics = {**wm_metrics, **aux["metrics"], **c_metrics}
         metrics["train/update_skipped"] = (~finite).astype(jnp.float32)
         metrics["train/grad_norm_wm"] = optax.tree.norm(wm_grads)

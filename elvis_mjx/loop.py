@@ -186,6 +186,7 @@ class Trainer:
     env: BatchedEnv  # the training envs (benchmarks time their step alone)
     agent: object  # the learner (agent.Agent or tdmpc2.TDMPC2Agent): init(key), update(state, batch, key)
     acting: Acting
+    update: Callable  # (agent_state, replay, key) -> (agent_state, metrics): one update on a replay sample
     host_updates: bool  # update phases run after each chunk as top-level calls (not in its scan)
     run_chunk: Callable  # (carry) -> (carry, summary floats); Python, not jittable; donates carry
 
@@ -425,6 +426,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         env,
         agent,
         acting,
+        update_once,
         host_updates,
         run_chunk,
     )

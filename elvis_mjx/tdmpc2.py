@@ -36,7 +36,7 @@ from flax import linen as nn
 from flax import struct
 
 from elvis_mjx import returns as R
-from elvis_mjx.agent import AgentState, _tree_finite
+from elvis_mjx.agent import AgentState, guarded_step
 from elvis_mjx.networks import TwoHot, ensemble
 
 
@@ -156,7 +156,7 @@ class Model(nn.Module):
         return self.qs(jnp.concatenate([z, a], -1))
 
     def pi(self, z, key):
-        """(action [..., A] sampled, its mean action, scaled entropy [...]) of the squashed Gaussian."""
+        """(action [..., A] sampled, scaled entropy [...]) of the squashed Gaussian."""
         c = self.cfg
         mu, log_std = jnp.split(self.policy(z), 2, -1)
         log_std = c.log_std_min + 0.5 * (c.log_std_max - c.log_std_min) * (jnp.tanh(log_std) + 1)
@@ -167,7 +167,7 @@ class Model(nn.Module):
         a = jnp.tanh(pre)
         log_prob = log_prob - jnp.sum(jnp.log(jax.nn.relu(1 - a**2) + 1e-6), -1)
         entropy = -log_prob * c.action_size  # TD-MPC2 scales the entropy by the action dims
-        return a, jnp.tanh(mu), entropy
+        return a, entropy
 
     def init_all(self, obs, a, key):
         z = self.encode(obs)
@@ -235,7 +235,7 @@ def model_loss(model: Model, params, target_q, batch, key, cfg: TDMPC2Config):
     z_all = model.apply(params, flat, method=Model.encode).reshape(t1, b, -1)
     next_z = jax.lax.stop_gradient(z_all[1:])
     # TD targets: r + γ min of two random target heads at (z', π(z')) (no gradient).
-    pi_next, _, _ = model.apply(params, next_z, k_pi, method=Model.pi)
+    pi_next, _ = model.apply(params, next_z, k_pi, method=Model.pi)
     q_next = model.apply({"params": {**params["params"], "qs": target_q}}, next_z, pi_next, method=Model.q)
     v_next = jnp.min(_two_random_heads(q_next, two_hot, k_q), 0)
     td = jax.lax.stop_gradient(batch["reward"] + cfg.discount * batch["cont"] * v_next)
@@ -267,7 +267,7 @@ def policy_loss(model: Model, policy_params, params, zs, valid, scale: R.NormSta
     two_hot = TwoHot(cfg.num_bins, cfg.vmax)
     k_pi, k_q = jax.random.split(key)
     p = {"params": {**params["params"], "policy": policy_params}}
-    a, _, entropy = model.apply(p, zs, k_pi, method=Model.pi)
+    a, entropy = model.apply(p, zs, k_pi, method=Model.pi)
     q = jnp.mean(_two_random_heads(model.apply(jax.lax.stop_gradient(params), zs, a, method=Model.q), two_hot, k_q), 0)
     scale = R.update_norm(scale, q[0])
     s = jax.lax.stop_gradient(jnp.maximum(scale.high - scale.low, 1.0))
@@ -279,12 +279,12 @@ def policy_loss(model: Model, policy_params, params, zs, valid, scale: R.NormSta
 
 @struct.dataclass
 class TDMPC2ActState:
-    """Per-env acting state: the frame stack [B, 64, 64, 3F], warm-start mean [B, H, A], flags."""
+    """Per-env acting state: the frame stack [B, 64, 64, 3F], the previous plan's mean [B, H, A]
+    (zeros until the first plan, so the warm start needs no flag), the last action [B, A]."""
 
     frames: jax.Array
     mean: jax.Array
-    initialised: jax.Array  # bool [B]
-    prev_action: jax.Array  # [B, A]
+    prev_action: jax.Array
 
 
 def mppi(value_fn: Callable, pi_actions, mean0, initialised, key, cfg: TDMPC2Config, explore: bool):
@@ -341,12 +341,12 @@ def plan(model: Model, params, z, mean0, initialised, key, cfg: TDMPC2Config, ex
         carry0 = (zn, jnp.ones(()), jnp.zeros(actions.shape[0]))
         (zh, disc, g), _ = jax.lax.scan(step, carry0, jnp.swapaxes(actions, 0, 1))
         k1, k2 = jax.random.split(k)
-        a_h, _, _ = model.apply(params, zh, k1, method=Model.pi)
+        a_h, _ = model.apply(params, zh, k1, method=Model.pi)
         q = jnp.mean(_two_random_heads(model.apply(params, zh, a_h, method=Model.q), two_hot, k2), 0)
         return g + disc * q
 
     def pi_step(zz, k):
-        a, _, _ = model.apply(params, zz, k, method=Model.pi)
+        a, _ = model.apply(params, zz, k, method=Model.pi)
         return model.apply(params, zz, a, method=Model.next), a
 
     z_pi = jnp.broadcast_to(z, (cfg.num_pi_trajs, z.shape[-1]))
@@ -406,15 +406,12 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         params = state.params
 
         def m_loss(mp):
-            return model_loss(
-                model, {"params": {**mp["params"], "policy": params["policy"]}}, params["target_q"], w, k_m, cfg
-            )
+            return model_loss(model, full({**params, "model": mp}), params["target_q"], w, k_m, cfg)
 
         (loss, (metrics, zs)), grads = jax.value_and_grad(m_loss, has_aux=True)(params["model"])
         (p_loss, (p_metrics, scale)), p_grads = jax.value_and_grad(
             lambda pp: policy_loss(model, pp, full(params), zs, w["valid"], state.norms, k_p, cfg), has_aux=True
         )(params["policy"])
-        finite = _tree_finite((grads, p_grads)) & jnp.isfinite(loss + p_loss)
         upd, new_m_opt = optim.update(grads, state.opt["model"], params["model"])
         new_model = optax.apply_updates(params["model"], upd)
         p_upd, new_p_opt = pi_optim.update(p_grads, state.opt["policy"], params["policy"])
@@ -424,14 +421,7 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         )
         new_params = {"model": new_model, "policy": new_policy, "target_q": new_target}
         new_opt = {"model": new_m_opt, "policy": new_p_opt}
-        pick = lambda new, old: jax.tree.map(lambda a, b: jnp.where(finite, a, b), new, old)
-        new_state = AgentState(
-            params=pick(new_params, params),
-            opt=pick(new_opt, state.opt),
-            norms=pick(scale, state.norms),
-            updates=state.updates + finite.astype(jnp.int32),
-            skipped=state.skipped + (~finite).astype(jnp.int32),
-        )
+        new_state, finite = guarded_step(state, (grads, p_grads), loss + p_loss, new_params, new_opt, scale)
         metrics = {**metrics, **p_metrics, "train/update_skipped": (~finite).astype(jnp.float32)}
         metrics["train/grad_norm_wm"] = optax.tree.norm(grads)
         return new_state, metrics
@@ -440,7 +430,6 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         return TDMPC2ActState(
             frames=jnp.zeros((num_envs, 64, 64, 3 * cfg.frames), jnp.uint8),
             mean=jnp.zeros((num_envs, cfg.horizon, cfg.action_size)),
-            initialised=jnp.zeros((num_envs,), bool),
             prev_action=jnp.zeros((num_envs, cfg.action_size)),
         )
 
@@ -452,10 +441,10 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         params = full(state.params)
         z = model.apply(params, frames, method=Model.encode)
         keys = jax.random.split(key, obs.shape[0])
-        init = a_state.initialised & ~is_first
+        # A new episode plans from scratch; otherwise warm-start from the last plan (zeros at first).
         action, mean, info = jax.vmap(lambda zi, m, i, k: plan(model, params, zi, m, i, k, cfg, explore))(
-            z, a_state.mean, init, keys
+            z, a_state.mean, ~is_first, keys
         )
-        return action, TDMPC2ActState(frames, mean, jnp.ones_like(init), action), info
+        return action, TDMPC2ActState(frames, mean, action), info
 
     return TDMPC2Agent(cfg, model, optim, pi_optim, init, update, init_act_state, act)
