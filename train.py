@@ -3,6 +3,9 @@
     python train.py --task cheetah_run --num-envs 16
     python train.py --preset tiny                      # minutes on a CPU
     python train.py --logdir runs/x --resume           # continue from the latest checkpoint
+    python train.py --time-limit 540                   # checkpoint and stop after 9 minutes
+
+SIGTERM or Ctrl-C also checkpoint and stop at the next chunk boundary (a second one stops at once).
 
 Every flag is a field of `elvis_mjx.config.Config` (see --help). Outputs in --logdir: config.json,
 metrics.jsonl, tb/ (TensorBoard), curves.png, videos/, rollouts/ (for `python -m viewer`),
@@ -16,7 +19,9 @@ import dataclasses
 import json
 import os
 import pathlib
+import signal
 import sys
+import threading
 import time
 
 EXIT_BAD_INPUT = 2
@@ -107,8 +112,23 @@ def resolve_config(args: argparse.Namespace):
     return cfg
 
 
-def run(cfg, log=print) -> dict:
-    """Trains per `cfg`; returns a summary dict. Raises CheckpointError on a bad checkpoint."""
+class StopRequest:
+    """Set by SIGTERM/SIGINT: the loop checkpoints at the next chunk boundary and returns."""
+
+    def __init__(self):
+        self.signal = None
+
+    def __call__(self, signum, frame):
+        if self.signal is not None:  # a second signal: stop now, losing at most the running chunk
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum).name
+
+
+def run(cfg, log=print, stop: StopRequest | None = None) -> dict:
+    """Trains per `cfg`; returns a summary dict. Raises CheckpointError on a bad checkpoint.
+
+    Stops early, with a checkpoint, after `cfg.time_limit` seconds or once `stop.signal` is set.
+    """
     import jax
     import numpy as np
 
@@ -148,6 +168,7 @@ def run(cfg, log=print) -> dict:
 
         bar = tqdm(total=cfg.steps, initial=env_steps, unit="step", dynamic_ncols=True, file=sys.stdout)
     compile_s = None
+    stopped = None
 
     def do_eval(step):
         nonlocal last_eval
@@ -175,7 +196,7 @@ def run(cfg, log=print) -> dict:
             (logdir / "rollouts").mkdir(exist_ok=True)
             outputs.write_rollout(logdir / "rollouts" / f"eval_{step:09d}.npz", cfg.task, step, recs, returns)
 
-    while env_steps < cfg.steps:
+    while env_steps < cfg.steps and not stopped:
         t = time.time()
         carry, summary = trainer.run_chunk(carry)
         dt = time.time() - t
@@ -200,7 +221,15 @@ def run(cfg, log=print) -> dict:
         if env_steps >= next_ckpt or env_steps >= cfg.steps:
             ckpt.save(env_steps, carry)
             next_ckpt += cfg.checkpoint_every
-    if not cfg.eval_every or not (logdir / "metrics.jsonl").exists() or np.isnan(last_eval):
+        if env_steps >= cfg.steps:
+            break
+        if stop is not None and stop.signal:
+            stopped = stop.signal
+        elif cfg.time_limit and time.time() - t0 >= cfg.time_limit:
+            stopped = "time_limit"
+        if stopped:
+            log(f"stopping at {env_steps} agent steps ({stopped}); go on with --resume --logdir {logdir}")
+    if not stopped and (not cfg.eval_every or not (logdir / "metrics.jsonl").exists() or np.isnan(last_eval)):
         do_eval(env_steps)
     if ckpt.latest_step() != env_steps:
         ckpt.save(env_steps, carry)
@@ -216,6 +245,7 @@ def run(cfg, log=print) -> dict:
         "first_chunk_seconds": compile_s,
         "updates": int(carry.agent.updates),
         "updates_skipped": int(carry.agent.skipped),
+        "stopped": stopped,
     }
     return summary
 
@@ -230,14 +260,22 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     from elvis_mjx.checkpoint import CheckpointError
 
+    stop = StopRequest()
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        summary = run(cfg)
+        summary = run(cfg, stop=stop)
     except (BadInput, CheckpointError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     logdir = summary["logdir"]
     print(
-        f"done: {summary['agent_steps']} agent steps in {summary['wall_seconds']:.0f} s; "
+        f"{'stopped (' + summary['stopped'] + ')' if summary['stopped'] else 'done'}: "
+        f"{summary['agent_steps']} agent steps in {summary['wall_seconds']:.0f} s; "
         f"last eval return {summary['last_eval_return']:.1f}"
     )
     print(f"outputs in {logdir}: config.json, metrics.jsonl, curves.png, tb/, videos/, rollouts/, checkpoints/")

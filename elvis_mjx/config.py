@@ -30,6 +30,11 @@ class Config:
     logdir: str = _f("runs/default", "output folder (config, metrics, checkpoints, videos, rollouts)")
     resume: bool = _f(False, "continue from the latest checkpoint in logdir")
     chunk_steps: int = _f(500, "loop steps (per env) per jitted training chunk; logging happens between chunks")
+    time_limit: float = _f(
+        0.0,
+        "wall-clock seconds after which the run checkpoints at the next chunk boundary and stops, to go on "
+        "later with --resume (0 = no limit); SIGTERM and Ctrl-C stop it the same way",
+    )
     # -- env
     action_repeat: int = _f(2, "control steps per agent step")
     episode_length: int = _f(0, "agent steps per episode (0 = the task's own: 500 for DMC, 150 for sand_spray)")
@@ -128,6 +133,8 @@ class Config:
         ):
             if getattr(self, name) < 1:
                 errors.append(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.time_limit < 0:
+            errors.append(f"time_limit must be >= 0 seconds (0 = no limit), got {self.time_limit}")
         if self.episode_length < 0:
             errors.append(f"episode_length must be >= 0 (0 = the task's own), got {self.episode_length}")
         if self.updates_per_train < 0 or self.seed_steps < 0:
@@ -163,6 +170,7 @@ RESUMABLE_FIELDS = frozenset(
     {
         "steps",
         "resume",
+        "time_limit",
         "progress",
         "eval_every",
         "checkpoint_every",

@@ -80,7 +80,9 @@ def test_outputs_exist_and_parse(full_run):
 
 def test_resume_reproduces_the_uninterrupted_run(full_run, tmp_path):
     logdir = tmp_path / "split"
-    assert run_train([f"--logdir={logdir}", "--steps=100"]) == 0
+    # The first leg stops on its time limit after one chunk (100 steps), as a run cut off would.
+    assert run_train([f"--logdir={logdir}", "--steps=200", "--time-limit=0.001"]) == 0
+    assert [p.name for p in (logdir / "checkpoints").iterdir() if p.name.isdigit()] == ["100"]
     assert run_train([f"--logdir={logdir}", "--steps=200", "--resume"]) == 0
     full, split = _learning_rows(full_run), _learning_rows(logdir)
     assert 200 in full and 200 in split
