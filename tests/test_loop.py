@@ -178,3 +178,28 @@ def test_two_forced_cpu_devices(cache_env, tmp_path):
     assert "on 2 cpu device(s)" in r.stdout
     rows = read_metrics(tmp_path / "two" / "metrics.jsonl")
     assert rows and rows[-1]["step"] == 100 and "eval/return_mean" in rows[-1]
+
+
+def test_sigterm_checkpoints_at_the_chunk_boundary_and_resumes(cache_env, tmp_path):
+    import signal
+    import time
+
+    logdir = tmp_path / "term"
+    cmd = [sys.executable, str(ROOT / "train.py"), *TINY, f"--logdir={logdir}", "--steps=100000"]
+    # No periodic checkpoint: only the stop path can write one.
+    proc = subprocess.Popen(
+        [*cmd, "--checkpoint-every=1000000"], env=cache_env, cwd=ROOT, stdout=subprocess.PIPE, text=True
+    )
+    metrics = logdir / "metrics.jsonl"
+    deadline = time.time() + 600
+    while not (metrics.exists() and metrics.read_text().strip()) and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, out[-2000:]
+    assert "stopped (SIGTERM)" in out
+    last = read_metrics(metrics)[-1]["step"]
+    assert 100 <= last < 100000
+    assert [p.name for p in (logdir / "checkpoints").iterdir() if p.name.isdigit()] == [str(last)]
+    r = _cli([f"--logdir={logdir}", "--resume", f"--steps={last + 100}"], cache_env)
+    assert r.returncode == 0 and f"resumed from checkpoint at {last}" in r.stdout, r.stderr[-2000:]
