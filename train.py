@@ -135,11 +135,13 @@ def run(cfg, log=print, stop: StopRequest | None = None) -> dict:
     from elvis_mjx import outputs
     from elvis_mjx.checkpoint import Checkpointer
     from elvis_mjx.loop import make_trainer
+    from tasks.assets import AssetError
 
     logdir = pathlib.Path(cfg.logdir)
     try:
         trainer = make_trainer(cfg)
-    except (ValueError, MemoryError) as err:  # num_envs vs devices, a replay that cannot fit
+    # num_envs vs devices, a replay that cannot fit, a missing or bad asset folder
+    except (ValueError, MemoryError, AssetError) as err:
         raise BadInput(str(err)) from err
     log(
         f"task {cfg.task}: {cfg.num_envs} envs on {len(trainer.mesh.devices)} {jax.devices()[0].platform} device(s); "

@@ -141,6 +141,15 @@ def test_bad_input_exits_2(args, message, cache_env, tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+def test_bad_asset_folder_exits_2(cache_env, tmp_path):
+    env = dict(cache_env, ELVIS_ASSETS=str(tmp_path / "no_assets"))
+    r = _cli([f"--logdir={tmp_path / 'x'}"], env, timeout=120)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert "not an exported asset folder" in r.stderr
+    assert len([line for line in r.stderr.splitlines() if line.startswith(("error", "Traceback"))]) == 1
+    assert not (tmp_path / "x").exists()
+
+
 def test_bad_resume_exits_2_and_touches_nothing(full_run, cache_env, tmp_path):
     import shutil
 
