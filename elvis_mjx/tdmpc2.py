@@ -258,6 +258,8 @@ def model_loss(model: Model, params, target_q, batch, key, cfg: TDMPC2Config):
         "loss/reward": reward_loss,
         "loss/value": value_loss,
         "loss/world_model": loss,
+        # Collapse watch: a consistency loss near 0 means little unless this spread is far above it.
+        "train/latent_spread": jnp.mean(jnp.var(next_z.reshape(-1, next_z.shape[-1]), 0)),
     }
     return loss, (metrics, jax.lax.stop_gradient(zs))
 

@@ -100,6 +100,8 @@ def test_model_loss_matches_a_per_step_reference():
     np.testing.assert_allclose(float(metrics["loss/value"]), val, rtol=2e-4)
     total = cfg.consistency_coef * cons + cfg.reward_coef * rew + cfg.value_coef * val
     np.testing.assert_allclose(float(loss), total, rtol=2e-4)
+    spread = np.mean(np.var(np.concatenate(z_obs[1:]), 0))
+    np.testing.assert_allclose(float(metrics["train/latent_spread"]), spread, rtol=1e-3)
 
 
 def _mppi(value_fn, cfg, key, steps=1, h=4, a_dim=2):
