@@ -280,7 +280,9 @@ def main(argv: list[str] | None = None) -> int:
         f"{summary['agent_steps']} agent steps in {summary['wall_seconds']:.0f} s; "
         f"last eval return {summary['last_eval_return']:.1f}"
     )
-    print(f"outputs in {logdir}: config.json, metrics.jsonl, curves.png, tb/, videos/, rollouts/, checkpoints/")
+    names = ("config.json", "metrics.jsonl", "curves.png", "tb", "videos", "rollouts", "checkpoints")
+    written = [n + "/" * (pathlib.Path(logdir, n).is_dir()) for n in names if pathlib.Path(logdir, n).exists()]
+    print(f"outputs in {logdir}: {', '.join(written)}")
     print(f"view them: python -m viewer {logdir}")
     print(json.dumps(summary))
     return 0

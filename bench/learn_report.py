@@ -1,7 +1,8 @@
 """Tables and curve figures from a folder of train.py runs (e.g. bench/gpu_learn.sh's learn.tgz).
 
     python bench/learn_report.py RUNS_DIR --figure docs/gpu_curves.png \
-        --group "tasks=elvis_cartpole_swingup,elvis_cheetah_run" --group "ablations=abl_h5,abl_m1"
+        --group "tasks=elvis_cartpole_swingup,elvis_cheetah_run" --group "ablations=abl_h5,abl_m1" \
+        --floor "tasks=131.8"
 
 Prints one markdown row per run: agent, task, the flags that differ from the first run, agent
 steps reached, wall-clock, replay ratio, and the eval return at each eval step. `--figure` draws
@@ -64,7 +65,9 @@ def table(runs: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def figure(runs: dict[str, dict], groups: list[tuple[str, list[str]]], path: pathlib.Path) -> None:
+def figure(
+    runs: dict[str, dict], groups: list[tuple[str, list[str]]], path: pathlib.Path, floors: dict[str, float]
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -83,6 +86,8 @@ def figure(runs: dict[str, dict], groups: list[tuple[str, list[str]]], path: pat
             lo = [a - b for a, b in zip(m, s, strict=True)]
             hi = [a + b for a, b in zip(m, s, strict=True)]
             ax.fill_between(x, lo, hi, alpha=0.15, color=line.get_color())
+        if title in floors:
+            ax.axhline(floors[title], color="gray", ls="--", lw=1, label=f"random policy {floors[title]:.1f}")
         ax.set_title(title)
         ax.set_xlabel("agent steps")
         ax.set_ylabel("eval return")
@@ -99,6 +104,7 @@ def main():
     p.add_argument("runs_dir", type=pathlib.Path)
     p.add_argument("--figure", type=pathlib.Path, default=None)
     p.add_argument("--group", action="append", default=[], help="TITLE=run1,run2,... (one figure panel)")
+    p.add_argument("--floor", action="append", default=[], help="TITLE=RETURN: dashed random-policy line in a panel")
     a = p.parse_args()
     if not a.runs_dir.is_dir():
         sys.exit(f"error: {a.runs_dir} is not a folder")
@@ -109,7 +115,11 @@ def main():
         for g in a.group:
             title, _, names = g.partition("=")
             groups.append((title, names.split(",")))
-        figure(runs, groups or [("all", list(runs))], a.figure)
+        floors = {}
+        for f in a.floor:
+            title, _, value = f.partition("=")
+            floors[title] = float(value)
+        figure(runs, groups or [("all", list(runs))], a.figure, floors)
         print(f"figure: {a.figure}")
 
 
