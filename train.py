@@ -281,7 +281,8 @@ def main(argv: list[str] | None = None) -> int:
         f"last eval return {summary['last_eval_return']:.1f}"
     )
     names = ("config.json", "metrics.jsonl", "curves.png", "tb", "videos", "rollouts", "checkpoints")
-    written = [n + "/" * (pathlib.Path(logdir, n).is_dir()) for n in names if pathlib.Path(logdir, n).exists()]
+    paths = [pathlib.Path(logdir, n) for n in names]
+    written = [p.name + "/" * p.is_dir() for p in paths if p.exists()]
     print(f"outputs in {logdir}: {', '.join(written)}")
     print(f"view them: python -m viewer {logdir}")
     print(json.dumps(summary))

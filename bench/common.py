@@ -61,3 +61,16 @@ def save(name: str, text: str, rows: list, header: list[str]) -> None:
     (out / f"{name}.md").write_text(text)
     payload = {"device": device_line(), "date": str(datetime.date.today()), "header": header, "rows": rows}
     (out / f"{name}.json").write_text(json.dumps(payload, indent=1, default=float))
+
+
+def restore_run(run_dir: pathlib.Path):
+    """A train.py run's (config, trainer, step, carry) from its config.json and latest checkpoint."""
+    from elvis_mjx.checkpoint import Checkpointer
+    from elvis_mjx.config import Config
+    from elvis_mjx.loop import make_trainer
+
+    cfg = Config.from_json((run_dir / "config.json").read_text())
+    tr = make_trainer(cfg)
+    carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
+    step, carry = Checkpointer(run_dir / "checkpoints", cfg.keep_checkpoints, cfg.checkpoint_replay).restore(carry)
+    return cfg, tr, step, carry

@@ -22,9 +22,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from elvis_mjx.checkpoint import Checkpointer  # noqa: E402
-from elvis_mjx.config import Config  # noqa: E402
-from elvis_mjx.loop import make_trainer  # noqa: E402
+from bench.common import restore_run  # noqa: E402
 from elvis_mjx.policy import make_world_model_score  # noqa: E402
 from elvis_mjx.rssm import WorldModel, features, imagine_actions, initial_belief  # noqa: E402
 
@@ -35,10 +33,7 @@ def main():
     p.add_argument("--action", type=float, default=1.0, help="constant action of the probed trajectory")
     p.add_argument("--steps", type=int, default=60)
     a = p.parse_args()
-    cfg = Config.from_json((a.run_dir / "config.json").read_text())
-    tr = make_trainer(cfg)
-    carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
-    step, carry = Checkpointer(a.run_dir / "checkpoints", cfg.keep_checkpoints, cfg.checkpoint_replay).restore(carry)
+    cfg, tr, step, carry = restore_run(a.run_dir)
     nets, params, env, n = tr.nets, carry.agent.params, tr.env, cfg.num_envs
     wm = params["wm"]
     reward_of = lambda f: nets.two_hot.mean(nets.wm.apply(wm, f, method=WorldModel.reward_logits))

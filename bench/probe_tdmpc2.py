@@ -26,11 +26,10 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from bench.common import restore_run  # noqa: E402
 from elvis_mjx import replay as RB  # noqa: E402
 from elvis_mjx import tdmpc2 as TD  # noqa: E402
-from elvis_mjx.checkpoint import Checkpointer  # noqa: E402
 from elvis_mjx.config import Config  # noqa: E402
-from elvis_mjx.loop import make_trainer  # noqa: E402
 from elvis_mjx.networks import TwoHot  # noqa: E402
 
 
@@ -44,17 +43,14 @@ def main():
         sys.exit(f"error: {a.run_dir} is a --agent {cfg.agent} run, not tdmpc2")
     if not cfg.checkpoint_replay:
         sys.exit(f"error: {a.run_dir} saved no replay buffer (--checkpoint-replay false)")
-    tr = make_trainer(cfg)
-    carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
-    step, carry = Checkpointer(a.run_dir / "checkpoints", cfg.keep_checkpoints, cfg.checkpoint_replay).restore(carry)
-    agent = tr.agent
-    tcfg, model = agent.cfg, agent.model
-    params = {"params": {**carry.agent.params["model"]["params"], "policy": carry.agent.params["policy"]}}
+    _, tr, step, carry = restore_run(a.run_dir)  # (the config checks above run before the build)
+    tcfg, model = tr.agent.cfg, tr.agent.model
+    params = TD.full_params(carry.agent.params)
     two_hot = TwoHot(tcfg.num_bins, tcfg.vmax)
 
     @jax.jit
-    def stats(key):
-        batch = RB.sample(carry.replay, key, tr.acting.batch_size, tr.acting.seq_len)
+    def stats(replay, params, key):  # arguments, not closed over: the replay is hundreds of MiB
+        batch = RB.sample(replay, key, tr.acting.batch_size, tr.acting.seq_len)
         w = TD.windows(batch, tcfg)
         z = model.apply(params, w["obs"], method=TD.Model.encode)  # [H+1, B, latent]
         pred = model.apply(params, z[:-1], w["action"], method=TD.Model.next)  # one step from each real z
@@ -68,7 +64,8 @@ def main():
         r2 = 1 - jnp.mean((r_hat - r) ** 2) / jnp.maximum(jnp.var(r), 1e-12)
         return spread, cons, jnp.mean(jnp.max(groups, -1)), r2, jnp.var(r)
 
-    rows = np.array([jax.device_get(stats(k)) for k in jax.random.split(jax.random.PRNGKey(1), a.batches)])
+    keys = jax.random.split(jax.random.PRNGKey(1), a.batches)
+    rows = np.array([jax.device_get(stats(carry.replay, params, k)) for k in keys])
     spread, cons, top, r2, r_var = rows.mean(0)
     print(f"{a.run_dir.name}: checkpoint at {step} agent steps, {a.batches} batches of {tr.acting.batch_size}")
     print(f"  latent spread (mean per-dim variance over the batch): {spread:.3e}")

@@ -370,6 +370,11 @@ class TDMPC2Agent:
     act: Callable
 
 
+def full_params(params: dict) -> dict:
+    """An AgentState's params {model, policy, target_q} -> the flax variables every Model method takes."""
+    return {"params": {**params["model"]["params"], "policy": params["policy"]}}
+
+
 def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
     model = Model(cfg)
     # Adam with the encoder's learning rate scaled down (TD-MPC2's enc_lr_scale), global-norm clip.
@@ -398,9 +403,6 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         opt = {"model": optim.init(model_params), "policy": pi_optim.init(all_params["policy"])}
         return AgentState(all_params, opt, R.NormState.create(), jnp.int32(0), jnp.int32(0))
 
-    def full(params):
-        return {"params": {**params["model"]["params"], "policy": params["policy"]}}
-
     def update(state: AgentState, batch: dict, key) -> tuple[AgentState, dict]:
         """One TD-MPC2 update on a replay batch of sequences (cfg.seq_len long)."""
         k_m, k_p = jax.random.split(key)
@@ -408,11 +410,11 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         params = state.params
 
         def m_loss(mp):
-            return model_loss(model, full({**params, "model": mp}), params["target_q"], w, k_m, cfg)
+            return model_loss(model, full_params({**params, "model": mp}), params["target_q"], w, k_m, cfg)
 
         (loss, (metrics, zs)), grads = jax.value_and_grad(m_loss, has_aux=True)(params["model"])
         (p_loss, (p_metrics, scale)), p_grads = jax.value_and_grad(
-            lambda pp: policy_loss(model, pp, full(params), zs, w["valid"], state.norms, k_p, cfg), has_aux=True
+            lambda pp: policy_loss(model, pp, full_params(params), zs, w["valid"], state.norms, k_p, cfg), has_aux=True
         )(params["policy"])
         upd, new_m_opt = optim.update(grads, state.opt["model"], params["model"])
         new_model = optax.apply_updates(params["model"], upd)
@@ -440,7 +442,7 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         first = is_first[:, None, None, None]
         rolled = jnp.concatenate([a_state.frames[..., 3:], obs], -1)
         frames = jnp.where(first, jnp.tile(obs, (1, 1, 1, cfg.frames)), rolled)
-        params = full(state.params)
+        params = full_params(state.params)
         z = model.apply(params, frames, method=Model.encode)
         keys = jax.random.split(key, obs.shape[0])
         # A new episode plans from scratch; otherwise warm-start from the last plan (zeros at first).

@@ -67,7 +67,7 @@ def test_model_loss_matches_a_per_step_reference():
         "cont": jnp.ones((h, b)),
         "valid": jnp.ones((h, b)).at[2, 0].set(0.0),  # one transition across an episode start
     }
-    params = {"params": {**state.params["model"]["params"], "policy": state.params["policy"]}}
+    params = TD.full_params(state.params)
     # Perturb the target heads so that target and online Q differ.
     target_q = jax.tree.map(lambda x: x + 0.05, state.params["target_q"])
     loss, (metrics, _) = TD.model_loss(agent.model, params, target_q, window, key, cfg)
