@@ -173,12 +173,13 @@ def run(cfg, log=print, stop: StopRequest | None = None) -> dict:
     stopped = None
 
     def do_eval(step):
-        nonlocal last_eval
+        nonlocal last_eval, carry
         t = time.time()
         returns, recs, extra = evaluate(carry, jax.random.fold_in(jax.random.PRNGKey(cfg.seed + 1), step))
         returns = np.asarray(returns)
         recs = jax.tree.map(np.asarray, recs)
         last_eval = float(returns.mean())
+        carry = trainer.note_eval(carry, last_eval)
         logger.log(
             step,
             {

@@ -39,7 +39,7 @@ def fake_batch(key, b, t, a):
 
 def measure(preset: str, dtype: str, b: int, t: int, updates: int, action_size: int = 6):
     cfg = make_config(preset, dtype=dtype, batch_size=b, seq_len=t)
-    wm, ac, _, opt = model_configs(cfg, action_size)
+    wm, ac, _, opt = model_configs(cfg, action_size, 500)
     agent = make_agent(wm, ac, opt)
     state = jax.jit(agent.init)(jax.random.PRNGKey(0))
     batch = fake_batch(jax.random.PRNGKey(1), b, t, action_size)

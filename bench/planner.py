@@ -41,7 +41,7 @@ def measure(preset, num_envs, modes, samples, horizon, iterations, steps, action
     cfg = make_config(
         preset, modes=modes, samples=samples, horizon=horizon, iterations=iterations, num_envs=num_envs, **kw
     )
-    wm, ac, plan_cfg, opt = model_configs(cfg, action_size)
+    wm, ac, plan_cfg, opt = model_configs(cfg, action_size, 500)
     agent = make_agent(wm, ac, opt)
     st = jax.jit(agent.init)(jax.random.PRNGKey(0))
     a0 = init_act_state(agent.nets, plan_cfg, num_envs)

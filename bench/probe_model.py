@@ -32,6 +32,7 @@ def main():
     p.add_argument("run_dir", type=pathlib.Path)
     p.add_argument("--action", type=float, default=1.0, help="constant action of the probed trajectory")
     p.add_argument("--steps", type=int, default=60)
+    p.add_argument("--constants", type=int, default=9, help="constant actions, evenly spaced in [-1, 1]")
     a = p.parse_args()
     cfg, tr, step, carry = restore_run(a.run_dir)
     nets, params, env, n = tr.nets, carry.agent.params, tr.env, cfg.num_envs
@@ -86,14 +87,39 @@ def main():
 
     # What the planner sees: its score (the shared λ-return G_0 over the planning horizon, with the
     # critics' bootstrap) of the same constant sequences, from the same belief.
-    consts = jnp.array([-1.0, -0.5, 0.0, 0.5, 1.0])
+    consts = jnp.linspace(-1.0, 1.0, a.constants)
     b10_one = jax.tree.map(lambda x: x[0], b10)
     score = make_world_model_score(nets, params, carry.agent.norms, b10_one, jax.random.PRNGKey(2))
-    seqs = jnp.broadcast_to(consts[:, None, None], (5, cfg.horizon, tr.task.action_size))
+    seqs = jnp.broadcast_to(consts[:, None, None], (a.constants, cfg.horizon, tr.task.action_size))
     g0 = np.asarray(jax.jit(score)(seqs))
+    imgs, reals = [], []
     for c, g in zip(consts.tolist(), g0, strict=True):
         img, real = float(imagined(jnp.float32(c))), float(real_sum(jnp.float32(c)))
-        print(f"  action {c:+.1f}: imagined {img:7.2f}   real {real:7.2f}   planner G_0 (H={cfg.horizon}) {g:7.3f}")
+        imgs.append(img)
+        reals.append(real)
+        print(f"  action {c:+.2f}: imagined {img:7.2f}   real {real:7.2f}   planner G_0 (H={cfg.horizon}) {g:7.3f}")
+    print(
+        f"Spearman rank correlation with the real sums over {a.constants} constant actions: "
+        f"planner G_0 {spearman(g0, reals):+.2f}, imagined reward sum {spearman(imgs, reals):+.2f}"
+    )
+
+
+def spearman(x, y) -> float:
+    """Spearman's rank correlation (average ranks for ties)."""
+
+    def ranks(v):
+        v = np.asarray(v, np.float64)
+        order = np.argsort(v, kind="stable")
+        r = np.empty(len(v))
+        r[order] = np.arange(len(v), dtype=np.float64)
+        for val in np.unique(v):  # ties share their mean rank
+            r[v == val] = r[v == val].mean()
+        return r
+
+    rx, ry = ranks(x), ranks(y)
+    if rx.std() == 0 or ry.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(rx, ry)[0, 1])
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ def main():
     a = p.parse_args()
     cfg = make_config(a.preset)
     b, t, n = cfg.batch_size, cfg.seq_len, a.repeats
-    wm_cfg, ac_cfg, _, opt_cfg = model_configs(cfg, 1)
+    wm_cfg, ac_cfg, _, opt_cfg = model_configs(cfg, 1, 500)
     agent = make_agent(wm_cfg, ac_cfg, opt_cfg)
     state = agent.init(jax.random.PRNGKey(0))
     batch = {

@@ -1,11 +1,14 @@
 """Actor prior and critic ensemble trained in imagination with the shared UCB-gated λ-return.
 
-    actor:   bounded Gaussian a = clip(tanh(m) + σ ε, -1, 1), σ in [min_std, max_std]
-    critics: E two-hot value heads with stacked params (one `nn.vmap`), plus a slow EMA copy
-             that provides the bootstrap values μ_t, σ_t of the return.
+    actor:   Gaussian a = bound(tanh(m) + σ ε), σ in [min_std, max_std], where bound rescales an
+             action outside [-1, 1] back onto it (a gradient survives, unlike a clip's)
+    critics: E two-hot value heads with stacked params (one `nn.vmap`), plus a slow EMA copy that
+             regularises them (the reference's target critics)
 
-`imagined_return` is the single place where the return is computed; the planner's score function
-(`planner.make_world_model_score`) calls the same code on action sequences.
+The actor learns by REINFORCE with the online critics' mean as baseline (the reference's default,
+`dynamics: false`) or by backpropagating the return through the world model (`actor_grad
+dynamics`). `imagined_return` is the single place where the return is computed; the planner's
+score function (`policy.make_world_model_score`) calls the same code on action sequences.
 """
 
 from __future__ import annotations
@@ -24,31 +27,36 @@ from elvis_mjx.rssm import Belief, WorldModel, WorldModelConfig, features
 
 @dataclasses.dataclass(frozen=True)
 class ActorCriticConfig:
-    """Imagination, return and loss settings (paper / reference-code defaults)."""
+    """Imagination, return and loss settings (reference-code defaults, `elvis/d_config.yaml`)."""
 
-    horizon: int = 16  # imagination horizon H for actor-critic learning
-    critics: int = 5  # ensemble size E
-    hidden: int = 512
+    horizon: int = 16  # imagination horizon H for actor-critic learning (imag_horizon)
+    critics: int = 5  # ensemble size E (num_q)
+    hidden: int = 256  # mlp_dim
     layers: int = 2
-    discount: float = 0.985  # γ (DreamerV3: 1 - 1/333)
+    discount: float = 0.99  # γ (the reference's rho; its episode-length heuristic gives 0.99 for 500 steps)
+    rho: float = 0.99  # loss weight ρ^t of imagined step t (reference rho)
     lambda_mode: str = "ucb"  # "ucb" (ELVIS) or "fixed" (ablation and DreamerV3)
     lambda_fixed: float = 0.95  # λ when lambda_mode == "fixed"
     lambda_schedule: str = "sigmoid"  # "linear" (paper equation) or "sigmoid" (reference code)
-    lambda_min: float = 0.1
-    lambda_max: float = 0.95
-    ucb_beta: float = 0.1  # UCB = μ + β σ
-    norm_rate: float = 0.01  # EMA rate of the UCB normaliser
-    entropy: float = 3e-4  # actor entropy bonus η (on normalised returns)
+    lambda_min: float = 0.1  # lam_min
+    lambda_max: float = 0.95  # gae_lambda
+    ucb_beta: float = 0.1  # UCB = μ + β σ (unc_sigma)
+    norm_rate: float = 0.01  # EMA rate of the λ gate's running scales (tau)
+    actor_grad: str = "reinforce"  # "reinforce" (reference: dynamics false) or "dynamics"
+    entropy: float = 0.3  # actor entropy bonus η on normalised advantages (entropy_coef)
     min_std: float = 0.1
     max_std: float = 1.0
-    slow_critic_rate: float = 0.02  # EMA rate of the slow critics
-    return_norm_rate: float = 0.01  # EMA rate of the return scale S (5..95 percentile range)
+    slow_critic_rate: float = 0.01  # EMA rate of the slow critics (tau)
+    slowreg: float = 1.0  # weight of the critics' regression towards the slow critics
+    return_norm_rate: float = 0.01  # EMA rate of the return scale S (of G_0's P95 - P5, at least 1)
 
     def __post_init__(self):
         if self.lambda_mode not in ("ucb", "fixed"):
             raise ValueError(f"lambda_mode must be 'ucb' or 'fixed', got {self.lambda_mode!r}")
         if self.lambda_schedule not in ("linear", "sigmoid"):
             raise ValueError(f"lambda_schedule must be 'linear' or 'sigmoid', got {self.lambda_schedule!r}")
+        if self.actor_grad not in ("reinforce", "dynamics"):
+            raise ValueError(f"actor_grad must be 'reinforce' or 'dynamics', got {self.actor_grad!r}")
         if self.critics < 1:
             raise ValueError("critics must be >= 1")
 
@@ -84,23 +92,38 @@ class Critics(nn.Module):
         return ensemble(MLP, self.critics)(self.hidden, self.layers, self.num_bins, self.dtype, 0.0)(feat)
 
 
+def bound(x):
+    """Rescales each component outside [-1, 1] onto the bound, x / max(|x|, 1) with the divisor held
+    constant (reference code): unlike a clip, the gradient with respect to x never vanishes."""
+    return x * jax.lax.stop_gradient(1.0 / jnp.maximum(jnp.abs(x), 1.0))
+
+
+def gaussian_entropy(std):
+    """Entropy of the Gaussian before the bound, summed over action dims: [...]."""
+    return jnp.sum(jnp.log(std) + 0.5 * jnp.log(2 * jnp.pi * jnp.e), -1)
+
+
+def gaussian_logprob(x, mean, std):
+    """log N(x; mean, std²) summed over action dims: [...]."""
+    z = (x - mean) / std
+    return jnp.sum(-0.5 * z**2 - jnp.log(std) - 0.5 * jnp.log(2 * jnp.pi), -1)
+
+
 def sample_action(mean, std, key):
     """Reparameterised sample of the bounded Gaussian; returns (action, entropy [...])."""
-    a = jnp.clip(mean + std * jax.random.normal(key, mean.shape), -1.0, 1.0)
-    entropy = jnp.sum(jnp.log(std) + 0.5 * jnp.log(2 * jnp.pi * jnp.e), -1)
-    return a, entropy
+    return bound(mean + std * jax.random.normal(key, mean.shape)), gaussian_entropy(std)
 
 
 @struct.dataclass
 class ACNorms:
-    """Running statistics carried with the agent: UCB normaliser and return scale."""
+    """Running statistics carried with the agent: the λ gate's scales and the return scale S."""
 
-    ucb: R.NormState
-    ret: R.NormState
+    lam: R.LambdaScales
+    ret: R.RunningScale
 
     @classmethod
     def create(cls):
-        return cls(R.NormState.create(), R.NormState.create())
+        return cls(R.LambdaScales.create(), R.RunningScale.create())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,33 +155,25 @@ def critic_values(nets: Nets, critic_params, feat):
     return nets.two_hot.mean(nets.critics.apply(critic_params, feat))
 
 
-def imagined_return(nets: Nets, params, feats, norms: ACNorms, update_norm: bool):
+def imagined_return(nets: Nets, params, feats, lam_scales: R.LambdaScales):
     """The shared return along imagined features [T, ...] (T = H + 1 states s_0..s_H).
 
-    rewards r_t = reward head at s_{t+1}, discount γ·cont(s_{t+1}), values from the slow critics.
-    Returns (G [T-1, ...] for s_0..s_{T-2}, lambdas, values_mean [T, ...], weights, new norms).
+    rewards r_t = reward head at s_{t+1}, discount γ·cont(s_{t+1}), values μ_t = the mean of the
+    online critics (the reference bootstraps from them too; the slow copy only regularises).
+    Returns (G [T-1, ...] for s_0..s_{T-2}, lambdas [T, ...], μ [T, ...], weights [T, ...]).
     """
     c = nets.ac_cfg
-    wm_params, slow = params["wm"], params["slow_critic"]
+    wm_params = params["wm"]
     reward = nets.two_hot.mean(nets.wm.apply(wm_params, feats, method=WorldModel.reward_logits))
     cont = jax.nn.sigmoid(nets.wm.apply(wm_params, feats, method=WorldModel.cont_logit))
-    values_ens = critic_values(nets, slow, feats)  # [E, T, ...]
+    values_ens = critic_values(nets, params["critic"], feats)  # [E, T, ...]
     # Time to the last axis for the return functions.
     last = lambda x: jnp.moveaxis(x, 0, -1)
     values_ens_l = jnp.moveaxis(values_ens, 1, -1)
     if c.lambda_mode == "ucb":
-        lambdas, ucb_norm = R.ucb_lambdas(
-            values_ens_l,
-            c.ucb_beta,
-            c.lambda_min,
-            c.lambda_max,
-            norms.ucb,
-            c.lambda_schedule,
-            c.norm_rate,
-            update_norm,
-        )
+        lambdas = R.ucb_lambdas(values_ens_l, c.ucb_beta, c.lambda_min, c.lambda_max, lam_scales, c.lambda_schedule)
     else:
-        lambdas, ucb_norm = R.fixed_lambdas(values_ens_l[0], c.lambda_fixed), norms.ucb
+        lambdas = R.fixed_lambdas(values_ens_l[0], c.lambda_fixed)
     mu = values_ens_l.mean(0)
     # Index t: r_t and γ_t describe the step s_t -> s_{t+1}.
     r_next = jnp.concatenate([last(reward)[..., 1:], jnp.zeros_like(mu[..., :1])], -1)
@@ -167,17 +182,13 @@ def imagined_return(nets: Nets, params, feats, norms: ACNorms, update_norm: bool
     # Weight of each imagined state: probability that the episode is still running.
     weight = jnp.cumprod(jnp.concatenate([jnp.ones_like(mu[..., :1]), g_next[..., :-1] / c.discount], -1), -1)
     first = lambda x: jnp.moveaxis(x, -1, 0)
-    return (
-        first(ret)[:-1],
-        first(lambdas),
-        first(mu),
-        jax.lax.stop_gradient(first(weight)),
-        norms.replace(ucb=ucb_norm),
-    )
+    return first(ret)[:-1], first(lambdas), first(mu), jax.lax.stop_gradient(first(weight))
 
 
 def imagine_with_actor(nets: Nets, params, start: Belief, key):
-    """Roll the prior for H steps under the actor from start [N]; features [H+1, N, F]."""
+    """Roll the prior for H steps under the actor from start [N].
+
+    Returns features [H+1, N, F], the sampled actions [H, N, A] and their entropies [H, N]."""
     c = nets.ac_cfg
 
     def step(carry, k):
@@ -193,36 +204,77 @@ def imagine_with_actor(nets: Nets, params, start: Belief, key):
     return feats, actions, ents
 
 
+def reinforce_loss(mean, std, actions, adv, w, entropy_coef: float):
+    """mean(w (-η H(π) - log π(sg(a)) sg(A))): mean, std, actions [..., A]; adv, w [...].
+
+    The actions are held constant: the reference feeds the rollout's (undetached) actions into the
+    log-prob, where their path through the actor's mean cancels the mean's gradient exactly.
+    """
+    sg = jax.lax.stop_gradient
+    logp = gaussian_logprob(sg(actions), mean, std)
+    return jnp.mean(w * (-entropy_coef * gaussian_entropy(std) - logp * sg(adv)))
+
+
+def step_weights(rho: float, horizon: int) -> jax.Array:
+    """ρ^t for t = 0..horizon-1, shaped [horizon, 1] to broadcast over the batch."""
+    return (rho ** jnp.arange(horizon, dtype=jnp.float32))[:, None]
+
+
 def actor_loss(nets: Nets, actor_params, params, start: Belief, norms: ACNorms, key):
-    """Dynamics backprop through the world model (its params frozen) into the actor."""
+    """The actor's loss on imagined rollouts from start [N] (world model and critics frozen).
+
+    advantage A_t = (G_t - μ_t) / max(S, 1), S the running P95 - P5 of G_0 (reference `scale`);
+    reinforce: -ρ^t (η H_t + log π(a_t | s_t) sg(A_t));  dynamics: -ρ^t (A_t + η H_t), the gradient
+    flowing through the world model's rollout.
+    """
     c = nets.ac_cfg
-    p = {**params, "actor": actor_params, "wm": jax.lax.stop_gradient(params["wm"])}
-    p["slow_critic"] = jax.lax.stop_gradient(params["slow_critic"])
-    feats, _, ents = imagine_with_actor(nets, p, start, key)
-    ret, lambdas, _, weight, norms = imagined_return(nets, p, feats, norms, update_norm=True)
-    ret_norm = R.update_norm(norms.ret, ret, c.return_norm_rate)
-    scale = jnp.maximum(1.0, ret_norm.high - ret_norm.low)
-    objective = ret / jax.lax.stop_gradient(scale) + c.entropy * ents
-    loss = -jnp.mean(weight[:-1] * objective)
+    sg = jax.lax.stop_gradient
+    frozen = {**params, "wm": sg(params["wm"]), "critic": sg(params["critic"])}
+    reinforce = c.actor_grad == "reinforce"
+    # REINFORCE needs no gradient through the rollout: roll out with a frozen copy of the actor.
+    roll_params = {**frozen, "actor": sg(actor_params) if reinforce else actor_params}
+    feats, actions, ents = imagine_with_actor(nets, roll_params, start, key)
+    ret, lambdas, mu, weight = imagined_return(nets, roll_params, feats, norms.lam)
+    ret_scale = R.update_scale(norms.ret, ret[0], c.return_norm_rate)
+    den = sg(jnp.maximum(ret_scale.value, 1.0))
+    adv = (ret - sg(mu[:-1])) / den
+    w = step_weights(c.rho, c.horizon) * weight[:-1]
+    if reinforce:
+        mean, std = nets.actor.apply(actor_params, sg(feats[:-1]))
+        ents = gaussian_entropy(std)
+        loss = reinforce_loss(mean, std, actions, adv, w, c.entropy)
+    else:
+        loss = -jnp.mean(w * (adv + c.entropy * ents))
     aux = {
-        "feats": jax.lax.stop_gradient(feats),
-        "ret": jax.lax.stop_gradient(ret),
+        "feats": sg(feats),
+        "ret": sg(ret),
         "weight": weight,
-        "norms": norms.replace(ret=ret_norm),
+        "ret_scale": ret_scale,
         "metrics": {
             "loss/actor": loss,
             "train/imag_return": jnp.mean(ret),
+            "train/advantage_abs": jnp.mean(jnp.abs(adv)),
             "train/lambda_mean": jnp.mean(lambdas),
             "train/actor_entropy": jnp.mean(ents),
-            "train/return_scale": scale,
+            "train/return_scale": den,
         },
     }
     return loss, aux
 
 
-def critic_loss(nets: Nets, critic_params, feats, ret, weight):
-    """Every head regresses sg(G) by two-hot cross-entropy on s_0..s_{H-1}."""
-    logits = nets.critics.apply(critic_params, jax.lax.stop_gradient(feats[:-1]))  # [E, H, N, bins]
-    ce = nets.two_hot.loss(logits, jnp.broadcast_to(ret, logits.shape[:-1]))
-    loss = jnp.mean(weight[:-1] * ce)
-    return loss, {"loss/critic": loss}
+def critic_loss(nets: Nets, critic_params, slow_params, feats, ret, weight, key):
+    """Every head regresses sg(G) and, weighted by `slowreg`, the slow critics' value on s_0..s_{H-1}
+    (two-hot cross-entropy, ρ^t-weighted). The slow value is the smaller of two random slow heads,
+    as the reference's target critics give it."""
+    c = nets.ac_cfg
+    sg = jax.lax.stop_gradient
+    logits = nets.critics.apply(critic_params, sg(feats[:-1]))  # [E, H, N, bins]
+    slow = critic_values(nets, slow_params, sg(feats[:-1]))  # [E, H, N]
+    e = slow.shape[0]
+    pair = jax.random.permutation(key, e)[:2] if e >= 2 else jnp.zeros(2, jnp.int32)
+    slow_target = jnp.minimum(slow[pair[0]], slow[pair[1]])
+    ce_ret = nets.two_hot.loss(logits, jnp.broadcast_to(sg(ret), logits.shape[:-1]))
+    ce_slow = nets.two_hot.loss(logits, jnp.broadcast_to(sg(slow_target), logits.shape[:-1]))
+    w = step_weights(c.rho, c.horizon) * weight[:-1]
+    loss = jnp.mean(w * (ce_ret + c.slowreg * ce_slow))
+    return loss, {"loss/critic": jnp.mean(w * ce_ret), "loss/critic_slowreg": jnp.mean(w * ce_slow)}

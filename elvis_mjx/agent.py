@@ -2,7 +2,8 @@
 
     agent = make_agent(wm_cfg, ac_cfg, opt_cfg)
     state = agent.init(key)
-    state, metrics = agent.update(state, batch, key)     # batch: see rssm.world_model_loss
+    state, metrics, posts = agent.update(state, batch, key)     # batch: see rssm.world_model_loss
+    state, metrics, posts = agent.pretrain(state, batch, key)   # the world model alone
 
 A non-finite loss or gradient skips the whole update (parameters and optimiser states are kept)
 and is counted in `state.skipped`, so a NaN never reaches a checkpoint.
@@ -19,7 +20,8 @@ import optax
 from flax import struct
 
 from elvis_mjx import actor_critic as AC
-from elvis_mjx.rssm import Belief, WorldModelConfig, init_world_model, world_model_loss
+from elvis_mjx import returns as R
+from elvis_mjx.rssm import Belief, WorldModelConfig, features, init_world_model, world_model_loss
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,8 +49,9 @@ class AgentState:
 class Agent:
     nets: AC.Nets
     optims: dict
-    init: Callable
-    update: Callable
+    init: Callable  # key -> AgentState
+    update: Callable  # (state, batch, key) -> (state, metrics, posteriors Belief [T, B])
+    pretrain: Callable  # the same for the world model alone (seed pretraining)
 
 
 def _tree_finite(tree) -> jax.Array:
@@ -100,8 +103,8 @@ def make_agent(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig, opt_cfg: 
         opt = {k: optims[k].init(params[k]) for k in optims}
         return AgentState(params, opt, AC.ACNorms.create(), jnp.int32(0), jnp.int32(0))
 
-    def update(state: AgentState, batch: dict, key) -> tuple[AgentState, dict]:
-        k_wm, k_ac = jax.random.split(key)
+    def step(state: AgentState, batch: dict, key, train_ac: bool):
+        k_wm, k_ac, k_c = jax.random.split(key, 3)
         params = state.params
 
         (wm_loss, (wm_metrics, posts)), wm_grads = jax.value_and_grad(
@@ -110,27 +113,53 @@ def make_agent(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig, opt_cfg: 
         # Imagination starts from every posterior state of the batch (flattened to N = T * B).
         start = jax.tree.map(lambda x: jax.lax.stop_gradient(x.reshape((-1,) + x.shape[2:])), posts)
         start = Belief(start.deter, start.stoch, start.logits)
-        (a_loss, aux), a_grads = jax.value_and_grad(
-            lambda ap: AC.actor_loss(nets, ap, params, start, state.norms, k_ac), has_aux=True
-        )(params["actor"])
-        (c_loss, c_metrics), c_grads = jax.value_and_grad(
-            lambda cp: AC.critic_loss(nets, cp, aux["feats"], aux["ret"], aux["weight"]),
-            has_aux=True,
-        )(params["critic"])
-
-        grads = {"wm": wm_grads, "actor": a_grads, "critic": c_grads}
-        new_params, new_opt = dict(params), dict(state.opt)
-        for k, opt in optims.items():
-            upd, new_opt[k] = opt.update(grads[k], state.opt[k], params[k])
-            new_params[k] = optax.apply_updates(params[k], upd)
-        rate = ac_cfg.slow_critic_rate
-        new_params["slow_critic"] = jax.tree.map(
-            lambda s, c: (1 - rate) * s + rate * c, params["slow_critic"], new_params["critic"]
+        # The λ gate's running scales follow the critics on these real states (reference order:
+        # before the imagined returns that they normalise).
+        lam = R.update_lambda_scales(
+            state.norms.lam,
+            AC.critic_values(nets, params["critic"], features(start)),
+            ac_cfg.ucb_beta,
+            ac_cfg.norm_rate,
         )
-        new_state, finite = guarded_step(state, grads, wm_loss + a_loss + c_loss, new_params, new_opt, aux["norms"])
-        metrics = {**wm_metrics, **aux["metrics"], **c_metrics}
+        norms = state.norms.replace(lam=lam)
+        grads = {"wm": wm_grads}
+        loss = wm_loss
+        metrics = dict(wm_metrics)
+        if train_ac:
+            (a_loss, aux), a_grads = jax.value_and_grad(
+                lambda ap: AC.actor_loss(nets, ap, params, start, norms, k_ac), has_aux=True
+            )(params["actor"])
+            (c_loss, c_metrics), c_grads = jax.value_and_grad(
+                lambda cp: AC.critic_loss(
+                    nets, cp, params["slow_critic"], aux["feats"], aux["ret"], aux["weight"], k_c
+                ),
+                has_aux=True,
+            )(params["critic"])
+            grads.update(actor=a_grads, critic=c_grads)
+            loss = loss + a_loss + c_loss
+            norms = norms.replace(ret=aux["ret_scale"])
+            metrics.update(aux["metrics"], **c_metrics)
+        new_params, new_opt = dict(params), dict(state.opt)
+        for k in grads:
+            upd, new_opt[k] = optims[k].update(grads[k], state.opt[k], params[k])
+            new_params[k] = optax.apply_updates(params[k], upd)
+        if train_ac:
+            rate = ac_cfg.slow_critic_rate
+            new_params["slow_critic"] = jax.tree.map(
+                lambda s, c: (1 - rate) * s + rate * c, params["slow_critic"], new_params["critic"]
+            )
+        new_state, finite = guarded_step(state, grads, loss, new_params, new_opt, norms)
         metrics["train/update_skipped"] = (~finite).astype(jnp.float32)
         metrics["train/grad_norm_wm"] = optax.tree.norm(wm_grads)
-        return new_state, metrics
+        metrics["train/lambda_scale"] = jnp.where(lam.ucb_on, lam.ucb.value, lam.spread.value)
+        return new_state, metrics, jax.lax.stop_gradient(posts)
 
-    return Agent(nets, optims, init, update)
+    def update(state: AgentState, batch: dict, key):
+        """World model, actor and critics: (state, metrics, posteriors Belief [T, B])."""
+        return step(state, batch, key, True)
+
+    def pretrain(state: AgentState, batch: dict, key):
+        """The world model alone (the reference's seed pretraining): (state, metrics, posteriors)."""
+        return step(state, batch, key, False)
+
+    return Agent(nets, optims, init, update, pretrain)

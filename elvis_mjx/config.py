@@ -42,6 +42,11 @@ class Config:
     # -- replay and training schedule
     replay_capacity: int = _f(1_000_000, "replay capacity in transitions (all envs together)")
     seed_steps: int = _f(5_000, "agent steps (all envs) of uniform random actions before learning")
+    pretrain_updates: int = _f(
+        -1,
+        "updates on the seed data before the first policy action (world model only for elvis/dreamerv3; "
+        "-1 = seed_steps x the run's updates per agent step, the reference's seed pretraining; 0 = none)",
+    )
     batch_size: int = _f(16, "sequences per update")
     seq_len: int = _f(64, "sequence length per update")
     train_every: int = _f(1, "loop steps between update phases")
@@ -52,27 +57,49 @@ class Config:
         "(the chunk's due updates as top-level jitted calls right after it; XLA:CPU runs an update ~3x "
         "slower inside lax.scan) | auto (host on CPU, scan on GPU/TPU)",
     )
+    warm_windows: bool = _f(
+        True,
+        "replay stores each step's posterior belief and replayed windows start from it (refreshed by "
+        "every update, as the reference's update_latents_inplace); false: windows start from a zero belief",
+    )
     # -- world model
     deter: int = _f(512, "GRU memory size")
     stoch: int = _f(32, "categorical latents")
     classes: int = _f(32, "classes per latent")
-    hidden: int = _f(512, "MLP width")
+    hidden: int = _f(512, "world-model MLP width (and TD-MPC2's)")
+    head_hidden: int = _f(256, "actor and critic MLP width (the reference's mlp_dim)")
     depth: int = _f(32, "CNN base channels")
-    num_bins: int = _f(255, "two-hot bins for reward and value")
+    num_bins: int = _f(101, "two-hot bins for reward and value")
+    bin_limit: float = _f(10.0, "two-hot bins span [-limit, limit] in symlog space")
     dtype: str = _f("float32", "compute dtype: float32 | bfloat16 (params stay float32)")
     wm_lr: float = _f(1e-4, "world model learning rate")
     ac_lr: float = _f(3e-5, "actor and critic learning rate")
     # -- actor-critic and the shared return
     imag_horizon: int = _f(16, "imagination horizon for actor-critic learning")
     critics: int = _f(5, "critic ensemble size E")
-    discount: float = _f(0.985, "discount gamma")
+    discount: float = _f(
+        0.0,
+        "discount gamma (0 = from the episode length T as the reference: clip(1 - 5/T, 0.95, 0.995), "
+        "0.99 for 500 agent steps)",
+    )
+    rho: float = _f(0.99, "per-imagined-step weight rho^t of the actor and critic losses")
     lambda_mode: str = _f("ucb", "ucb (UCB-gated lambda_t) | fixed (ablation)")
     lambda_schedule: str = _f("sigmoid", "linear (paper equation) | sigmoid (reference code)")
     lambda_fixed: float = _f(0.95, "lambda when --lambda-mode fixed")
     lambda_min: float = _f(0.1, "smallest lambda_t")
     lambda_max: float = _f(0.95, "largest lambda_t")
     ucb_beta: float = _f(0.1, "UCB = mean + beta * std over critics")
-    entropy: float = _f(3e-4, "actor entropy bonus")
+    ucb_after_return: float = _f(
+        10.0,
+        "lambda_t is gated by the critics' relative spread until an eval's mean return exceeds this, then by UCB",
+    )
+    actor_grad: str = _f(
+        "reinforce",
+        "actor gradient: reinforce (log-prob times normalised advantage, the reference) | dynamics (backprop "
+        "through the world model)",
+    )
+    entropy: float = _f(0.3, "actor entropy bonus (on advantages normalised by the return scale)")
+    slow_critic_rate: float = _f(0.01, "EMA rate of the slow critics that regularise the critics")
     # -- planner
     planner: str = _f("gmm", "gmm (GMM-MPPI) | none (act with the actor, Dreamer-style)")
     horizon: int = _f(16, "planning horizon H")
@@ -83,8 +110,8 @@ class Config:
     temperature: float = _f(0.5, "planner temperature tau")
     min_std: float = _f(0.1, "planner min std")
     max_std: float = _f(1.0, "planner max std")
-    policy_samples_min: int = _f(0, "actor candidates in the first mode")
-    policy_samples_max: int = _f(0, "actor candidates in the last mode (spread linearly)")
+    policy_samples_min: int = _f(6, "actor candidates in the first mode (the reference's num_pi_trajs)")
+    policy_samples_max: int = _f(58, "actor candidates in the last mode (spread linearly; reference: samples - 6)")
     explore_std: float = _f(0.3, "Gaussian noise on the planner's action while training")
     tdmpc2_samples: int = _f(512, "tdmpc2: MPPI samples per step (elites = 1/8, policy trajectories = 3/64 of them)")
     # -- evaluation and outputs
@@ -110,6 +137,12 @@ class Config:
             errors.append(f"planner must be gmm or none, got {self.planner!r}")
         if self.lambda_mode not in ("ucb", "fixed"):
             errors.append(f"lambda_mode must be ucb or fixed, got {self.lambda_mode!r}")
+        if self.actor_grad not in ("reinforce", "dynamics"):
+            errors.append(f"actor_grad must be reinforce or dynamics, got {self.actor_grad!r}")
+        if self.discount < 0 or self.discount >= 1:
+            errors.append(f"discount must be in [0, 1) (0 = from the episode length), got {self.discount}")
+        if self.pretrain_updates < -1:
+            errors.append(f"pretrain_updates must be >= -1 (-1 = automatic), got {self.pretrain_updates}")
         if self.lambda_schedule not in ("linear", "sigmoid"):
             errors.append(f"lambda_schedule must be linear or sigmoid, got {self.lambda_schedule!r}")
         if self.update_placement not in ("auto", "scan", "host"):
@@ -130,6 +163,8 @@ class Config:
             "imag_horizon",
             "eval_episodes",
             "tdmpc2_samples",
+            "head_hidden",
+            "num_bins",
         ):
             if getattr(self, name) < 1:
                 errors.append(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -151,6 +186,20 @@ class Config:
     def replay_ratio(self) -> float:
         """Replayed sequence steps per agent env step."""
         return self.updates_per_train * self.batch_size * self.seq_len / (self.train_every * self.num_envs)
+
+    @property
+    def pretrain_update_count(self) -> int:
+        """Seed pretraining updates: the explicit count, or seed_steps x updates per agent step."""
+        if self.pretrain_updates >= 0 or self.updates_per_train == 0:
+            return max(self.pretrain_updates, 0)
+        return round(self.seed_steps * self.updates_per_train / (self.train_every * self.num_envs))
+
+    def effective_discount(self, episode_length: int) -> float:
+        """`discount`, or when 0 the reference's heuristic from the episode length T (agent steps)."""
+        if self.discount:
+            return self.discount
+        frac = episode_length / 5
+        return float(min(max((frac - 1) / frac, 0.95), 0.995))
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
@@ -200,6 +249,7 @@ PRESETS: dict[str, dict] = {
         stoch=8,
         classes=8,
         hidden=64,
+        head_hidden=64,
         depth=8,
         num_bins=63,
         imag_horizon=8,
@@ -209,42 +259,60 @@ PRESETS: dict[str, dict] = {
         samples=16,
         iterations=2,
         elites=4,
+        policy_samples_min=2,
+        policy_samples_max=8,
         tdmpc2_samples=48,
         eval_every=1_000,
         eval_episodes=2,
         checkpoint_every=1_000,
     ),
-    "default": dict(),
-    # The paper / public reference code: M=10, K=64 (8 elites), L=6, H=16, 5 critics, 1M replay, eval 10
-    # episodes every 50k steps, 2 updates of 16 x 64 per env step.
+    # One GPU, several runs side by side: the reference's learner at half its world-model width and
+    # a 4-mode planner, replay ratio 64 (1 update of 16 x 64 per loop step of 16 envs); sizes from the
+    # GPU trial of issue 22 (bench/runs_gpu_r1.common), which ran ~30k agent steps in 25 minutes
+    # with 5 runs sharing an H100. The reference's 2048 (and DreamerV3's 512) do not fit that yet.
+    "default": dict(
+        deter=256,
+        hidden=256,
+        depth=16,
+        classes=16,
+        modes=4,
+        iterations=4,
+        horizon=15,
+        imag_horizon=15,
+        policy_samples_min=6,
+        policy_samples_max=32,
+        seed_steps=2_000,
+        replay_capacity=100_000,
+        chunk_steps=100,
+        eval_every=10_000,
+    ),
+    # The paper / public reference code: M=10, K=64 (8 elites, 6..58 actor candidates), L=6, H=16,
+    # 5 critics, 1M replay, eval 10 episodes every 50k steps, 2 updates of 16 x 64 per env step.
     "paper": dict(
         num_envs=16,
         steps=500_000,
-        modes=10,
-        samples=64,
-        elites=8,
-        iterations=6,
-        horizon=16,
-        imag_horizon=16,
-        critics=5,
-        replay_capacity=1_000_000,
-        batch_size=16,
-        seq_len=64,
         updates_per_train=32,
-        train_every=1,
-        policy_samples_min=6,
-        policy_samples_max=58,
-        eval_every=50_000,
-        eval_episodes=10,
     ),
+}
+
+# Settings an agent brings with it, applied over the preset and under explicit flags.
+AGENT_PRESETS: dict[str, dict] = {
+    "elvis": dict(),
+    # DreamerV3's own choices: REINFORCE actor with entropy 3e-4 on returns scaled by max(1, P95 - P5),
+    # a slow critic at rate 0.02, and its discount 1 - 1/333.
+    "dreamerv3": dict(entropy=3e-4, slow_critic_rate=0.02, discount=0.997, actor_grad="reinforce"),
+    "tdmpc2": dict(),
 }
 
 
 def make_config(preset: str = "default", **overrides) -> Config:
+    """Dataclass defaults, then the preset, then the agent's block, then the given overrides."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; valid: {', '.join(PRESETS)}")
     base = Config()
-    values = {**PRESETS[preset], **{k: v for k, v in overrides.items() if v is not None}}
+    given = {k: v for k, v in overrides.items() if v is not None}
+    agent_block = AGENT_PRESETS.get(given.get("agent", PRESETS[preset].get("agent", base.agent)), {})
+    values = {**PRESETS[preset], **agent_block, **given}
     names = {f.name for f in dataclasses.fields(Config)}
     unknown = sorted(set(values) - names)
     if unknown:

@@ -51,9 +51,10 @@ class TrainCarry:
     key: jax.Array
     env_steps: jax.Array  # int32 [] agent steps summed over envs
     loop_steps: jax.Array  # int32 [] scan steps taken
+    pretrained: jax.Array  # bool []: the seed-data pretraining has run
 
 
-def model_configs(cfg: Config, action_size: int):
+def model_configs(cfg: Config, action_size: int, episode_length: int):
     wm = WorldModelConfig(
         action_size=action_size,
         deter=cfg.deter,
@@ -62,21 +63,25 @@ def model_configs(cfg: Config, action_size: int):
         hidden=cfg.hidden,
         depth=cfg.depth,
         num_bins=cfg.num_bins,
+        bin_limit=cfg.bin_limit,
         dtype=cfg.dtype,
     )
     dreamer = cfg.agent == "dreamerv3"
     ac = AC.ActorCriticConfig(
         horizon=cfg.imag_horizon,
         critics=1 if dreamer else cfg.critics,
-        hidden=cfg.hidden,
-        discount=cfg.discount,
+        hidden=cfg.head_hidden,
+        discount=cfg.effective_discount(episode_length),
+        rho=cfg.rho,
         lambda_mode="fixed" if dreamer else cfg.lambda_mode,
         lambda_fixed=cfg.lambda_fixed,
         lambda_schedule=cfg.lambda_schedule,
         lambda_min=cfg.lambda_min,
         lambda_max=cfg.lambda_max,
         ucb_beta=cfg.ucb_beta,
+        actor_grad=cfg.actor_grad,
         entropy=cfg.entropy,
+        slow_critic_rate=cfg.slow_critic_rate,
     )
     plan = P.PlannerConfig(
         horizon=cfg.horizon,
@@ -186,9 +191,10 @@ class Trainer:
     env: BatchedEnv  # the training envs (benchmarks time their step alone)
     agent: object  # the learner (agent.Agent or tdmpc2.TDMPC2Agent): init(key), update(state, batch, key)
     acting: Acting
-    update: Callable  # (agent_state, replay, key) -> (agent_state, metrics): one update on a replay sample
+    update: Callable  # (agent_state, replay, key) -> (agent_state, replay, metrics): one update on a replay sample
     host_updates: bool  # update phases run after each chunk as top-level calls (not in its scan)
     run_chunk: Callable  # (carry) -> (carry, summary floats); Python, not jittable; donates carry
+    note_eval: Callable  # (carry, eval mean return) -> carry: the λ gate's switch to UCB
 
 
 def _env_sharding(mesh: Mesh, tree, axis: int):
@@ -223,7 +229,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
     env = BatchedEnv(task, cfg.num_envs)
     eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
     episode_length = task.episode_length
-    wm_cfg, ac_cfg, plan_cfg, opt_cfg = model_configs(cfg, task.action_size)
+    wm_cfg, ac_cfg, plan_cfg, opt_cfg = model_configs(cfg, task.action_size, episode_length)
     if cfg.agent == "tdmpc2":
         agent = TD.make_tdmpc2(tdmpc2_config(cfg, task.action_size, episode_length))
         nets = None
@@ -235,42 +241,61 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
     batch_size, seq_len = acting.batch_size, acting.seq_len
     host_updates = cfg.update_placement == "host" or (cfg.update_placement == "auto" and devices[0].platform == "cpu")
     obs_shape = task.observation_shape
-    nbytes = RB.check_fits(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size)
+    # ELVIS and DreamerV3 store each step's posterior belief so that replayed windows start warm.
+    latent = (wm_cfg.deter, wm_cfg.stoch) if (nets is not None and cfg.warm_windows) else None
+    nbytes = RB.check_fits(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size, latent)
+    n_pretrain = cfg.pretrain_update_count
 
     def init(key) -> TrainCarry:
         k_env, k_agent, key = jax.random.split(key, 3)
         return TrainCarry(
             env=env.reset(k_env),
             act=acting.init_state(cfg.num_envs),
-            replay=RB.create(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size),
+            replay=RB.create(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size, latent),
             agent=agent.init(k_agent),
             key=key,
             env_steps=jnp.int32(0),
             loop_steps=jnp.int32(0),
+            pretrained=jnp.bool_(n_pretrain == 0),
         )
 
-    def update_once(agent_state, replay, key):
+    def update_once(agent_state, replay, key, fn=None):
+        """One update on a fresh replay sample; with stored latents, the update's posteriors go back
+        into the rows it replayed. Returns (agent_state, replay, metrics)."""
         k_s, k_u = jax.random.split(key)
-        return agent.update(agent_state, RB.sample(replay, k_s, batch_size, seq_len), k_u)
+        t, env_idx = RB.sample_index(replay, k_s, batch_size, seq_len)
+        agent_state, metrics, posts = (fn or agent.update)(agent_state, RB.gather(replay, t, env_idx), k_u)
+        if latent is not None:
+            to_batch = lambda x: jnp.swapaxes(x, 0, 1)  # [T, B, ...] -> [B, T, ...]
+            stoch_idx = jnp.argmax(posts.stoch, -1)
+            replay = RB.write_latents(replay, t, env_idx, to_batch(posts.deter), to_batch(stoch_idx))
+        return agent_state, replay, metrics
 
-    def update_phase(agent_state, replay, key):
+    def update_phase(agent_state, replay, key, n=None, fn=None):
+        """`n` updates in a scan (default updates_per_train); returns (state, replay, last metrics)."""
+
         def one(carry, k):
-            st, _ = carry
-            return update_once(st, replay, k), None
+            st, rb, _ = carry
+            return update_once(st, rb, k, fn), None
 
-        dummy = _zero_metrics()
-        (agent_state, metrics), _ = jax.lax.scan(
-            one, (agent_state, dummy), jax.random.split(key, cfg.updates_per_train)
+        n = cfg.updates_per_train if n is None else n
+        (agent_state, replay, metrics), _ = jax.lax.scan(
+            one, (agent_state, replay, _zero_metrics(fn)), jax.random.split(key, n)
         )
-        return agent_state, metrics
+        return agent_state, replay, metrics
+
+    def pretrain_phase(agent_state, replay, key):
+        """The reference's seed pretraining: n_pretrain updates (agent.pretrain) on the seed data."""
+        st, rb, _ = update_phase(agent_state, replay, key, n_pretrain, agent.pretrain)
+        return st, rb
 
     metric_shapes = {}
 
-    def _zero_metrics():
-        return {k: jnp.float32(0.0) for k in metric_shapes["names"]}
+    def _zero_metrics(fn=None):
+        return {k: jnp.float32(0.0) for k in metric_shapes["pretrain" if fn is agent.pretrain else "names"]}
 
     def loop_step(carry: TrainCarry, _):
-        key, k_act, k_upd = jax.random.split(carry.key, 3)
+        key, k_act, k_upd, k_pre = jax.random.split(carry.key, 4)
         e = carry.env
         record = {
             "obs": e.obs,
@@ -279,8 +304,19 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             "cont": e.discount,
             "is_first": e.first,
         }
+        if latent is not None:  # the belief before this obs (reset at an episode start anyway)
+            record["belief_deter"] = carry.act.belief.deter
+            record["belief_stoch"] = jnp.argmax(carry.act.belief.stoch, -1)
         replay = RB.add(carry.replay, record)
         seed_phase = carry.env_steps < cfg.seed_steps
+        # The first step after the seed phase first pretrains on the seed data, then acts.
+        pretrain_now = (~seed_phase) & (~carry.pretrained) & (RB.size(replay) >= seq_len)
+        agent_state, replay = jax.lax.cond(
+            pretrain_now,
+            lambda: pretrain_phase(carry.agent, replay, k_pre),
+            lambda: (carry.agent, replay),
+        )
+        carry = carry.replace(agent=agent_state, pretrained=carry.pretrained | pretrain_now)
 
         def random_act(_):
             a = jax.random.uniform(k_act, (cfg.num_envs, task.action_size), minval=-1.0, maxval=1.0)
@@ -301,10 +337,10 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         if host_updates:  # counted here ("trained"), run after the chunk by run_chunk
             agent_state, metrics = carry.agent, _zero_metrics()
         else:
-            agent_state, metrics = jax.lax.cond(
+            agent_state, replay, metrics = jax.lax.cond(
                 should_train,
                 lambda: update_phase(carry.agent, replay, k_upd),
-                lambda: (carry.agent, _zero_metrics()),
+                lambda: (carry.agent, replay, _zero_metrics()),
             )
         finished = new_env.done
         out = {
@@ -315,18 +351,27 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             **metrics,
         }
         new = TrainCarry(
-            new_env, act_state, replay, agent_state, key, carry.env_steps + cfg.num_envs, carry.loop_steps + 1
+            new_env,
+            act_state,
+            replay,
+            agent_state,
+            key,
+            carry.env_steps + cfg.num_envs,
+            carry.loop_steps + 1,
+            carry.pretrained,
         )
+        out["pretrained_now"] = pretrain_now.astype(jnp.float32)
         return new, out
 
     # Discover the metric names once (abstractly, no compute).
-    def _probe():
+    def _probe(fn):
         st = agent.init(jax.random.PRNGKey(0))
-        rb = RB.create(cfg.num_envs * (seq_len + 1), cfg.num_envs, obs_shape, task.action_size)
+        rb = RB.create(cfg.num_envs * (seq_len + 1), cfg.num_envs, obs_shape, task.action_size, latent)
         batch = RB.sample(rb, jax.random.PRNGKey(0), batch_size, seq_len)
-        return agent.update(st, batch, jax.random.PRNGKey(1))[1]
+        return fn(st, batch, jax.random.PRNGKey(1))[1]
 
-    metric_shapes["names"] = sorted(jax.eval_shape(_probe).keys())
+    metric_shapes["names"] = sorted(jax.eval_shape(lambda: _probe(agent.update)).keys())
+    metric_shapes["pretrain"] = sorted(jax.eval_shape(lambda: _probe(agent.pretrain)).keys())
 
     def chunk(carry: TrainCarry):
         carry, outs = jax.lax.scan(loop_step, carry, None, length=cfg.chunk_steps)
@@ -339,6 +384,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         summary["train/episode_return"] = jnp.sum(outs["ep_return_sum"]) / jnp.maximum(jnp.sum(outs["ep_count"]), 1.0)
         summary["train/reward_mean"] = jnp.mean(outs["reward_mean"])
         summary["train/update_phases"] = n_train
+        summary["train/pretrain_updates"] = jnp.sum(outs["pretrained_now"]) * n_pretrain
         summary["train/updates_skipped_total"] = carry.agent.skipped.astype(jnp.float32)
         summary["train/nonfinite_env_resets"] = jnp.sum(carry.env.metrics["nonfinite"])
         return carry, summary
@@ -387,13 +433,24 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             key=rep,
             env_steps=rep,
             loop_steps=rep,
+            pretrained=rep,
         )
         # A jitted identity with out_shardings gives every leaf its own fresh buffer; device_put
         # would keep leaves that alias one buffer (e.g. shared zeros), which donation rejects.
         return jax.jit(lambda c: jax.tree.map(jnp.copy, c), out_shardings=shardings)(carry)
 
     chunk_jit = jax.jit(chunk, donate_argnums=0)
-    update_jit = jax.jit(update_once, donate_argnums=0)
+    update_jit = jax.jit(update_once, donate_argnums=(0, 1))
+
+    def note_eval(carry: TrainCarry, mean_return: float) -> TrainCarry:
+        """After an evaluation: the λ gate switches from the critics' relative spread to UCB once an
+        eval's mean return exceeds `ucb_after_return` (the reference's ucb_auto_ep_return), for good."""
+        if nets is None:
+            return carry
+        lam = carry.agent.norms.lam
+        on = jnp.logical_or(lam.ucb_on, jnp.bool_(mean_return > cfg.ucb_after_return))
+        norms = carry.agent.norms.replace(lam=lam.replace(ucb_on=on))
+        return carry.replace(agent=carry.agent.replace(norms=norms))
 
     def run_chunk(carry: TrainCarry):
         carry, summary = chunk_jit(carry)
@@ -401,11 +458,11 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             n = int(summary["train/update_phases"]) * cfg.updates_per_train
             # Keys from the carry's key (already advanced by the chunk): resumes stay exact.
             keys = jax.random.split(jax.random.fold_in(carry.key, 1), max(n, 1))
-            agent_state, metrics = carry.agent, []
+            agent_state, replay, metrics = carry.agent, carry.replay, []
             for i in range(n):
-                agent_state, m = update_jit(agent_state, carry.replay, keys[i])
+                agent_state, replay, m = update_jit(agent_state, replay, keys[i])
                 metrics.append(m)
-            carry = carry.replace(agent=agent_state)
+            carry = carry.replace(agent=agent_state, replay=replay)
             if metrics:
                 summary.update({k: jnp.mean(jnp.stack([m[k] for m in metrics])) for k in metric_shapes["names"]})
             summary["train/updates_skipped_total"] = carry.agent.skipped.astype(jnp.float32)
@@ -429,4 +486,5 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         update_once,
         host_updates,
         run_chunk,
+        note_eval,
     )

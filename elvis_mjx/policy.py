@@ -46,7 +46,7 @@ def make_world_model_score(nets: AC.Nets, params, norms: AC.ACNorms, belief: Bel
         n = actions.shape[0]
         start = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), belief)
         traj = imagine_actions(nets.wm, params["wm"], start, jnp.swapaxes(actions, 0, 1), key, mode=True)
-        ret, *_ = AC.imagined_return(nets, params, features(traj), norms, update_norm=False)
+        ret, *_ = AC.imagined_return(nets, params, features(traj), norms.lam)
         return ret[0]
 
     return score

@@ -6,7 +6,10 @@ crosses the write pointer, so it is always a contiguous piece of one env's histo
 episode boundaries; `is_first` marks them and the world model resets there, as in DreamerV3).
 
 A record (one row): obs uint8 [H, W, 3], action [A] (the action that led to obs), reward [],
-cont [] (1 - terminal), is_first [] bool.
+cont [] (1 - terminal), is_first [] bool; with `latent=(deter, stoch)` also the posterior belief
+*before* obs (the one the step that saw obs started from): belief_deter bfloat16 [deter] and
+belief_stoch uint8 [stoch] (class indices of the one-hot sample). The acting loop writes it, and
+each update overwrites the rows it replayed with its own fresher posteriors (`write_latents`).
 """
 
 from __future__ import annotations
@@ -23,20 +26,25 @@ class Replay:
     pos: jax.Array  # int32 [] rows written so far (slot = pos % C)
 
 
-def record_spec(obs_shape, action_size) -> dict:
-    return {
+def record_spec(obs_shape, action_size, latent: tuple[int, int] | None = None) -> dict:
+    spec = {
         "obs": (tuple(obs_shape), jnp.uint8),
         "action": ((action_size,), jnp.float32),
         "reward": ((), jnp.float32),
         "cont": ((), jnp.float32),
         "is_first": ((), jnp.bool_),
     }
+    if latent is not None:
+        deter, stoch = latent
+        spec["belief_deter"] = ((deter,), jnp.bfloat16)
+        spec["belief_stoch"] = ((stoch,), jnp.uint8)
+    return spec
 
 
-def replay_bytes(capacity: int, num_envs: int, obs_shape, action_size) -> int:
+def replay_bytes(capacity: int, num_envs: int, obs_shape, action_size, latent=None) -> int:
     slots = capacity // num_envs
     total = 0
-    for shape, dtype in record_spec(obs_shape, action_size).values():
+    for shape, dtype in record_spec(obs_shape, action_size, latent).values():
         total += slots * num_envs * int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
     return total
 
@@ -53,9 +61,9 @@ def device_free_bytes(device=None) -> int | None:
     return int(stats["bytes_limit"] - stats.get("bytes_in_use", 0))
 
 
-def check_fits(capacity: int, num_envs: int, obs_shape, action_size, headroom: float = 0.6) -> int:
+def check_fits(capacity: int, num_envs: int, obs_shape, action_size, latent=None, headroom: float = 0.6) -> int:
     """Returns the replay size in bytes; raises MemoryError (before any allocation) if it cannot fit."""
-    need = replay_bytes(capacity, num_envs, obs_shape, action_size)
+    need = replay_bytes(capacity, num_envs, obs_shape, action_size, latent)
     free = device_free_bytes()
     if free is not None and need > headroom * free:
         raise MemoryError(
@@ -65,11 +73,11 @@ def check_fits(capacity: int, num_envs: int, obs_shape, action_size, headroom: f
     return need
 
 
-def create(capacity: int, num_envs: int, obs_shape, action_size) -> Replay:
+def create(capacity: int, num_envs: int, obs_shape, action_size, latent=None) -> Replay:
     slots = capacity // num_envs
     data = {
         k: jnp.zeros((slots, num_envs) + shape, dtype)
-        for k, (shape, dtype) in record_spec(obs_shape, action_size).items()
+        for k, (shape, dtype) in record_spec(obs_shape, action_size, latent).items()
     }
     return Replay(data=data, pos=jnp.int32(0))
 
@@ -90,8 +98,8 @@ def size(replay: Replay) -> jax.Array:
     return jnp.minimum(replay.pos, slots)
 
 
-def sample(replay: Replay, key, batch: int, length: int) -> dict:
-    """Uniform windows: returns field -> [batch, length, ...] (needs size(replay) >= length)."""
+def sample_index(replay: Replay, key, batch: int, length: int) -> tuple[jax.Array, jax.Array]:
+    """Uniform windows as indices: slots t [batch, length] and envs [batch] (needs size >= length)."""
     slots, num_envs = next(iter(replay.data.values())).shape[:2]
     k_env, k_start = jax.random.split(key)
     env = jax.random.randint(k_env, (batch,), 0, num_envs)
@@ -100,4 +108,26 @@ def sample(replay: Replay, key, batch: int, length: int) -> dict:
     offset = jax.random.randint(k_start, (batch,), 0, jnp.maximum(n - length + 1, 1))
     start = (replay.pos - n + offset) % slots
     t = (start[:, None] + jnp.arange(length)[None, :]) % slots  # [batch, length]
+    return t, env
+
+
+def gather(replay: Replay, t, env) -> dict:
+    """The rows of `sample_index`: field -> [batch, length, ...]."""
     return {k: v[t, env[:, None]] for k, v in replay.data.items()}
+
+
+def sample(replay: Replay, key, batch: int, length: int) -> dict:
+    """Uniform windows: returns field -> [batch, length, ...] (needs size(replay) >= length)."""
+    return gather(replay, *sample_index(replay, key, batch, length))
+
+
+def write_latents(replay: Replay, t, env, deter, stoch_idx) -> Replay:
+    """Stores an update's posteriors back where they belong: the posterior after row t of a window
+    is the belief *before* row t + 1. t [batch, length], env [batch]; deter [batch, length, D],
+    stoch_idx [batch, length, S]. The window's first row keeps what it had; rows no longer in the
+    buffer cannot occur (windows never cross the write pointer)."""
+    rows, cols = t[:, 1:], jnp.broadcast_to(env[:, None], t[:, 1:].shape)
+    data = dict(replay.data)
+    data["belief_deter"] = data["belief_deter"].at[rows, cols].set(deter[:, :-1].astype(jnp.bfloat16))
+    data["belief_stoch"] = data["belief_stoch"].at[rows, cols].set(stoch_idx[:, :-1].astype(jnp.uint8))
+    return replay.replace(data=data)

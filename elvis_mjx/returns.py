@@ -1,12 +1,13 @@
 """The shared return of ELVIS: a λ-return with a time-varying, UCB-gated λ_t (paper Eq. 10-12).
 
     G_t     = r_t + γ ((1 - λ_t) μ_{t+1} + λ_t G_{t+1}),     G_{T-1} = μ_{T-1}
-    λ_t     = λ_max - (λ_max - λ_min) · norm(UCB(s_t)),       UCB = μ + β σ  (σ: unbiased std)
+    λ_t     = max(λ_max (1 - sigmoid(10 (norm_t - 0.5))), λ_min)          (reference code)
+    norm_t  = (x_t - offset) / value,   x = UCB = μ + β σ  (σ: population std over the critics)
 
-The same `G` is the critics' TD target, the actor's objective, and the planner's score.
-`norm` is a running statistic of UCB over recent imagined rollouts (EMA of its 5th and 95th
-percentiles), mapping UCB to [0, 1] either linearly (the paper's equation) or through a sigmoid
-(centre 0.5, slope 10, as the public reference code does).
+The same `G` is the critics' TD target, the actor's objective, and the planner's score. `offset`
+and `value` are the reference's RunningScale of x on real states: EMAs of the 5th percentile and
+of max(P95 - P5, 1). Until an evaluation return passes a threshold, x is the critics' relative
+spread 1 + σ/|μ| instead of UCB (`LambdaScales`). `linear` maps norm as the paper's equation.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ def lambda_return(rewards, values, lambdas, discount) -> jax.Array:
 
 @struct.dataclass
 class NormState:
-    """Running 5th/95th-percentile range of UCB values (EMA). Scalars float32 []."""
+    """Running 5th/95th-percentile range (EMA, the first batch copied): TD-MPC2's Q scale. Scalars float32 []."""
 
     low: jax.Array
     high: jax.Array
@@ -55,16 +56,6 @@ class NormState:
     @classmethod
     def create(cls) -> NormState:
         return cls(jnp.float32(0.0), jnp.float32(1.0), jnp.bool_(False))
-
-
-def ensemble_moments(values_ens) -> tuple[jax.Array, jax.Array]:
-    """Mean and unbiased std over the leading ensemble axis E (needs E >= 2 for σ)."""
-    mu = jnp.mean(values_ens, axis=0)
-    e = values_ens.shape[0]
-    if e < 2:
-        return mu, jnp.zeros_like(mu)
-    sigma = jnp.sqrt(jnp.sum((values_ens - mu) ** 2, axis=0) / (e - 1))
-    return mu, sigma
 
 
 def update_norm(norm_state: NormState, x, rate: float = 0.01, update: bool = True) -> NormState:
@@ -79,20 +70,79 @@ def update_norm(norm_state: NormState, x, rate: float = 0.01, update: bool = Tru
     return NormState(new_lo.astype(jnp.float32), new_hi.astype(jnp.float32), jnp.bool_(True))
 
 
-def normalise(norm_state: NormState, x, schedule: str = "linear", centre=0.5, slope=10.0, location=None):
-    """Maps x to [0, 1]: z = clip(0.5 + (x - location) / (high - low), 0, 1), then the schedule.
+@struct.dataclass
+class RunningScale:
+    """EMA of a batch's 5th percentile (`offset`) and of max(P95 - P5, 1) (`value`), both at one rate.
 
-    The width comes from the running 5..95 percentile range. `location` (the value mapped to 0.5)
-    defaults to the range's midpoint, which makes z = (x - low) / (high - low); `ucb_lambdas` passes
-    the current batch's median instead (see there). `sigmoid` squashes z around `centre` with `slope`.
+    The reference code's RunningScale: it starts at offset 0, value 1 and moves towards each batch's
+    statistics with `x <- x + rate (batch - x)` (no first-batch copy), so a handful of early,
+    unrepresentative batches cannot set the scale. Scalars float32 [].
     """
-    scale = jnp.maximum(norm_state.high - norm_state.low, 1e-6)
-    mid = (norm_state.high + norm_state.low) / 2 if location is None else location
-    z = jnp.clip(0.5 + (x - mid) / scale, 0.0, 1.0)
-    if schedule == "linear":
-        return z
+
+    offset: jax.Array
+    value: jax.Array
+
+    @classmethod
+    def create(cls) -> RunningScale:
+        return cls(jnp.float32(0.0), jnp.float32(1.0))
+
+
+def update_scale(scale: RunningScale, x, rate: float) -> RunningScale:
+    """One EMA step of `scale` towards the 5th percentile and max(P95 - P5, 1) of all of x."""
+    x = jax.lax.stop_gradient(jnp.asarray(x, jnp.float32))
+    lo, hi = jnp.percentile(x, 5.0), jnp.percentile(x, 95.0)
+    width = jnp.maximum(hi - lo, 1.0)
+    return RunningScale(scale.offset + rate * (lo - scale.offset), scale.value + rate * (width - scale.value))
+
+
+@struct.dataclass
+class LambdaScales:
+    """The two running scales that normalise the λ_t gate, and which one is in force.
+
+    ucb: of UCB = μ + β σ; spread: of the critics' relative spread 1 + σ / |μ|. The reference gates
+    λ_t by the relative spread until an evaluation's mean return exceeds a threshold (`ucb_on`
+    becomes True, and stays), then by UCB: before the critics know any return, their UCB is noise
+    around a flat value, while their relative disagreement already says where they are unsure.
+    Both scales are updated from the critics on the real (posterior) states of each update's batch.
+    """
+
+    ucb: RunningScale
+    spread: RunningScale
+    ucb_on: jax.Array  # bool []
+
+    @classmethod
+    def create(cls) -> LambdaScales:
+        return cls(RunningScale.create(), RunningScale.create(), jnp.bool_(False))
+
+
+def ensemble_population_moments(values_ens) -> tuple[jax.Array, jax.Array]:
+    """Mean and population std (ddof 0, as the reference) over the leading ensemble axis E."""
+    mu = jnp.mean(values_ens, axis=0)
+    return mu, jnp.sqrt(jnp.mean((values_ens - mu) ** 2, axis=0))
+
+
+def gate_signals(values_ens, beta: float) -> tuple[jax.Array, jax.Array]:
+    """(UCB μ + β σ, relative spread 1 + σ / (|μ| + 1e-6)) of an ensemble [E, ...], both [...]."""
+    mu, sigma = ensemble_population_moments(jax.lax.stop_gradient(values_ens))
+    return mu + beta * sigma, 1.0 + sigma / (jnp.abs(mu) + 1e-6)
+
+
+def update_lambda_scales(scales: LambdaScales, values_ens, beta: float, rate: float) -> LambdaScales:
+    """Both running scales updated with the gate signals of values_ens [E, ...] (real states)."""
+    ucb, spread = gate_signals(values_ens, beta)
+    return scales.replace(ucb=update_scale(scales.ucb, ucb, rate), spread=update_scale(scales.spread, spread, rate))
+
+
+def lambda_map(norm, lam_min: float, lam_max: float, schedule: str = "sigmoid", centre=0.5, slope=10.0):
+    """λ_t from the normalised gate signal: high norm (uncertain, valuable) -> small λ.
+
+    sigmoid (reference code): max(λ_max (1 - sigmoid(slope (norm - centre))), λ_min);
+    linear (the paper's equation): λ_max - (λ_max - λ_min) clip(norm, 0, 1).
+    """
     if schedule == "sigmoid":
-        return jax.nn.sigmoid(slope * (z - centre))
+        return jnp.maximum(lam_max * (1.0 - jax.nn.sigmoid(slope * (norm - centre))), lam_min)
+    if schedule == "linear":
+        return lam_max - (lam_max - lam_min) * jnp.clip(norm, 0.0, 1.0)
     raise ValueError(f"lambda_schedule must be 'linear' or 'sigmoid', got {schedule!r}")
 
 
@@ -101,29 +151,23 @@ def ucb_lambdas(
     beta: float,
     lam_min: float,
     lam_max: float,
-    norm_state: NormState,
-    schedule: str = "linear",
-    rate: float = 0.01,
-    update: bool = True,
-) -> tuple[jax.Array, NormState]:
-    """λ_t from an ensemble of values [E, ..., T]: high UCB -> small λ (bootstrap sooner).
+    scales: LambdaScales,
+    schedule: str = "sigmoid",
+) -> jax.Array:
+    """λ_t [...] in [lam_min, lam_max] from an ensemble of values [E, ...] (reference code).
 
-    The running normaliser is updated with this batch first (when `update`) and gives the width of
-    the map to [0, 1]; its centre is this batch's median UCB. Why not the running range's own
-    position: values drift as the critics learn, faster than a rate-0.01 EMA follows, while their
-    spread across states stays small; a lagging window then puts every UCB above its top, clips
-    norm to 1 and pins every λ at lam_min (measured: mean λ 0.106 over a whole CPU run). Centring
-    on the batch keeps "high UCB" relative to the states being compared (the imagined batch, or
-    the planner's candidates). Returns (lambdas [..., T] in [lam_min, lam_max], new norm_state).
+    norm = (x - offset) / (value + 1e-6) with the running scale of the signal in force (UCB once
+    `scales.ucb_on`, else the relative spread); the scales are not updated here. With flat critics
+    (early training) x sits near the scale's offset and λ_t near λ_max: look far ahead until the
+    critics have something to say.
     """
     if not 0.0 <= lam_min <= lam_max <= 1.0:
         raise ValueError(f"need 0 <= lam_min <= lam_max <= 1, got {lam_min}, {lam_max}")
-    mu, sigma = ensemble_moments(values_ens)
-    ucb = jax.lax.stop_gradient(mu + beta * sigma)
-    norm_state = update_norm(norm_state, ucb, rate, update)
-    location = jnp.median(ucb)
-    lambdas = lam_max - (lam_max - lam_min) * normalise(norm_state, ucb, schedule, location=location)
-    return lambdas, norm_state
+    ucb, spread = gate_signals(values_ens, beta)
+    norm_ucb = (ucb - scales.ucb.offset) / (scales.ucb.value + 1e-6)
+    norm_spread = (spread - scales.spread.offset) / (scales.spread.value + 1e-6)
+    norm = jnp.where(scales.ucb_on, norm_ucb, norm_spread)
+    return lambda_map(norm, lam_min, lam_max, schedule)
 
 
 def fixed_lambdas(like, lam: float) -> jax.Array:

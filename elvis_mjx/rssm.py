@@ -189,11 +189,21 @@ def imagine_actions(model: WorldModel, params, belief0: Belief, actions, key, mo
     return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b], 0), belief0, traj)
 
 
+def stored_belief(cfg: WorldModelConfig, deter, stoch_idx) -> Belief:
+    """A Belief from its replay form: deter [..., D] (any float dtype), stoch_idx [..., S] class
+    indices (the one-hot sample). Its logits are not stored: only deter and stoch enter a step."""
+    stoch = jax.nn.one_hot(stoch_idx.astype(jnp.int32), cfg.classes, dtype=jnp.float32)
+    return Belief(deter.astype(jnp.float32), stoch, jnp.zeros_like(stoch))
+
+
 def world_model_loss(model: WorldModel, params, batch, key):
     """ELBO terms on a batch of sequences (batch-major in, time-major inside).
 
     batch: obs uint8 [B, T, H, W, 3], action [B, T, A] (action taken before obs t),
-    reward [B, T] (received on arriving at obs t), cont [B, T] (1 - terminal), is_first [B, T].
+    reward [B, T] (received on arriving at obs t), cont [B, T] (1 - terminal), is_first [B, T];
+    optionally belief_deter [B, T, D] and belief_stoch [B, T, S] (the posterior before obs t, as the
+    replay stores it): the window then starts from the stored belief of its first row instead of a
+    zero belief (the reference's warm windows; a window starting an episode is reset either way).
     Returns (scalar loss, (metrics dict, posteriors Belief [T, B])).
     """
     cfg = model.cfg
@@ -202,15 +212,11 @@ def world_model_loss(model: WorldModel, params, batch, key):
     obs = tm(batch["obs"])
     embeds = model.apply(params, obs, method=WorldModel.embed)
     (b,) = obs.shape[1:2]
-    posts, priors = observe(
-        model,
-        params,
-        embeds,
-        tm(batch["action"]),
-        tm(batch["is_first"]),
-        initial_belief(cfg, (b,)),
-        key,
-    )
+    if "belief_deter" in batch:
+        belief0 = stored_belief(cfg, batch["belief_deter"][:, 0], batch["belief_stoch"][:, 0])
+    else:
+        belief0 = initial_belief(cfg, (b,))
+    posts, priors = observe(model, params, embeds, tm(batch["action"]), tm(batch["is_first"]), belief0, key)
     feat = features(posts)
     recon = model.apply(params, feat, method=WorldModel.decode)
     target = obs.astype(jnp.float32) / 255.0 - 0.5

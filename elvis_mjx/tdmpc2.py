@@ -2,7 +2,7 @@
 
     agent = make_tdmpc2(cfg)              # TDMPC2Config
     state = agent.init(key)               # agent.AgentState (params {"model", "target_q"})
-    state, metrics = agent.update(state, batch, key)   # batch: a replay sequence, see `windows`
+    state, metrics, _ = agent.update(state, batch, key)   # batch: a replay sequence, see `windows`
     action, act_state, info = agent.act(state, act_state, obs, is_first, key, explore)
 
 Model: a conv encoder of the last `frames` 64x64 frames (stacked on channels) into a SimNorm
@@ -98,7 +98,9 @@ def simnorm(x, dim: int):
 
 
 class _MLP(nn.Module):
-    """TD-MPC2's mlp: (Dense -> LayerNorm -> Mish) x 2 hidden layers, then Dense (or SimNorm)."""
+    """TD-MPC2's mlp: (Dense -> LayerNorm -> Mish) x 2 hidden layers, then Dense, or with SimNorm as
+    its output activation Dense -> LayerNorm -> SimNorm (TD-MPC2's NormedLinear(act=SimNorm)): without
+    that LayerNorm the small initial logits make every SimNorm group nearly uniform."""
 
     hidden: int
     out: int
@@ -111,7 +113,7 @@ class _MLP(nn.Module):
             x = jax.nn.mish(nn.LayerNorm()(nn.Dense(self.hidden)(x)))
         init = nn.initializers.zeros if self.zero_out else nn.initializers.lecun_normal()
         x = nn.Dense(self.out, kernel_init=init)(x)
-        return simnorm(x, self.simnorm_dim) if self.simnorm_dim else x
+        return simnorm(nn.LayerNorm()(x), self.simnorm_dim) if self.simnorm_dim else x
 
 
 class Encoder(nn.Module):
@@ -365,7 +367,8 @@ class TDMPC2Agent:
     optim: optax.GradientTransformation
     pi_optim: optax.GradientTransformation
     init: Callable
-    update: Callable
+    update: Callable  # (state, batch, key) -> (state, metrics, None)
+    pretrain: Callable  # the seed-data pretraining update (TD-MPC2: the same as update)
     init_act_state: Callable
     act: Callable
 
@@ -403,8 +406,8 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         opt = {"model": optim.init(model_params), "policy": pi_optim.init(all_params["policy"])}
         return AgentState(all_params, opt, R.NormState.create(), jnp.int32(0), jnp.int32(0))
 
-    def update(state: AgentState, batch: dict, key) -> tuple[AgentState, dict]:
-        """One TD-MPC2 update on a replay batch of sequences (cfg.seq_len long)."""
+    def update(state: AgentState, batch: dict, key) -> tuple[AgentState, dict, None]:
+        """One TD-MPC2 update on a replay batch of sequences (cfg.seq_len long); no latents to store."""
         k_m, k_p = jax.random.split(key)
         w = windows(batch, cfg)
         params = state.params
@@ -428,7 +431,7 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         new_state, finite = guarded_step(state, (grads, p_grads), loss + p_loss, new_params, new_opt, scale)
         metrics = {**metrics, **p_metrics, "train/update_skipped": (~finite).astype(jnp.float32)}
         metrics["train/grad_norm_wm"] = optax.tree.norm(grads)
-        return new_state, metrics
+        return new_state, metrics, None
 
     def init_act_state(num_envs: int) -> TDMPC2ActState:
         return TDMPC2ActState(
@@ -451,4 +454,5 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         )
         return action, TDMPC2ActState(frames, mean, action), info
 
-    return TDMPC2Agent(cfg, model, optim, pi_optim, init, update, init_act_state, act)
+    # TD-MPC2 pretrains on its seed data with ordinary updates.
+    return TDMPC2Agent(cfg, model, optim, pi_optim, init, update, update, init_act_state, act)

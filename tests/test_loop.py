@@ -212,3 +212,39 @@ def test_sigterm_checkpoints_at_the_chunk_boundary_and_resumes(cache_env, tmp_pa
     assert [p.name for p in (logdir / "checkpoints").iterdir() if p.name.isdigit()] == [str(last)]
     r = _cli([f"--logdir={logdir}", "--resume", f"--steps={last + 100}"], cache_env)
     assert r.returncode == 0 and f"resumed from checkpoint at {last}" in r.stdout, r.stderr[-2000:]
+
+
+def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_env):
+    """The reference's seed pretraining: the first loop step after the seed phase runs
+    `pretrain_updates` world-model updates, then acts; no update runs while seeding. The replay's
+    stored beliefs are written by acting and refreshed by every update."""
+    from elvis_mjx.loop import make_trainer
+
+    cfg = make_config(
+        "tiny",
+        task=TASK,
+        num_envs=4,
+        chunk_steps=10,
+        episode_length=25,
+        seed_steps=40,
+        pretrain_updates=3,
+        train_every=1000,
+    )
+    tr = make_trainer(cfg)
+    carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
+    assert not bool(carry.pretrained)
+    carry, summary = tr.run_chunk(carry)  # 40 agent steps: the seed phase alone
+    assert int(carry.agent.updates) == 0 and not bool(carry.pretrained) and summary["train/pretrain_updates"] == 0
+    wm_before = jax.tree.map(np.asarray, carry.agent.params["wm"])
+    actor_before = jax.tree.map(np.asarray, carry.agent.params["actor"])
+    carry, summary = tr.run_chunk(carry)  # its first step pretrains, then the policy acts
+    assert bool(carry.pretrained) and summary["train/pretrain_updates"] == 3
+    # train_every=1000: no regular update phase fell in this chunk, so all 3 updates are the pretraining.
+    assert int(carry.agent.updates) == 3 and summary["train/update_phases"] == 0
+    moved = lambda a, b: max(
+        float(np.abs(np.asarray(x) - y).max()) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    )
+    assert moved(carry.agent.params["wm"], wm_before) > 0
+    assert moved(carry.agent.params["actor"], actor_before) == 0.0  # world model only
+    # Acting (20 steps after the seed phase) stored non-zero beliefs; the updates rewrote their rows.
+    assert float(jnp.abs(carry.replay.data["belief_deter"].astype(jnp.float32)).max()) > 0

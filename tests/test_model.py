@@ -50,7 +50,7 @@ def test_observe_shapes_and_episode_start_resets():
 def test_losses_and_gradients_finite_and_update_runs():
     agent = make_agent(TINY, TINY_AC, OptimConfig())
     state = agent.init(jax.random.PRNGKey(0))
-    new_state, metrics = jax.jit(agent.update)(state, random_batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))
+    new_state, metrics, _ = jax.jit(agent.update)(state, random_batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))
     for k, v in metrics.items():
         assert np.isfinite(float(v)), k
     assert int(new_state.updates) == 1 and int(new_state.skipped) == 0
@@ -63,7 +63,7 @@ def test_nan_batch_is_skipped_and_counted():
     state = agent.init(jax.random.PRNGKey(0))
     batch = random_batch(jax.random.PRNGKey(1))
     batch["reward"] = batch["reward"].at[0, 2].set(jnp.nan)
-    new_state, metrics = jax.jit(agent.update)(state, batch, jax.random.PRNGKey(2))
+    new_state, metrics, _ = jax.jit(agent.update)(state, batch, jax.random.PRNGKey(2))
     assert int(new_state.skipped) == 1 and int(new_state.updates) == 0
     assert float(metrics["train/update_skipped"]) == 1.0
     same = jax.tree.map(lambda a, b: bool(jnp.array_equal(a, b)), new_state.params, state.params)
@@ -103,7 +103,7 @@ def test_bfloat16_compute_keeps_float32_params():
     agent = make_agent(dataclasses.replace(TINY, dtype="bfloat16"), TINY_AC, OptimConfig())
     state = agent.init(jax.random.PRNGKey(0))
     assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(state.params))
-    new_state, metrics = jax.jit(agent.update)(state, random_batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))
+    new_state, metrics, _ = jax.jit(agent.update)(state, random_batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))
     assert np.isfinite(float(metrics["loss/world_model"]))
 
 

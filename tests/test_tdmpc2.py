@@ -161,3 +161,25 @@ def test_tdmpc2_trains_end_to_end_in_the_tiny_preset(cache_env, tmp_path):
 def test_bad_tdmpc2_config_is_rejected(bad):
     with pytest.raises(ValueError):
         TD.TDMPC2Config(**bad)
+
+
+def test_latent_dynamics_spread_at_init_on_cartpole_frames():
+    """With the LayerNorm before its SimNorm (TD-MPC2's NormedLinear) the dynamics' latents of
+    different cartpole_swingup states differ at init: a batch variance far above the ~4e-6 that the
+    Dense -> SimNorm head gave on the same frames."""
+    import tasks
+    from tasks.batched import BatchedEnv
+
+    cfg = dataclasses.replace(SMALL, action_size=1)
+    agent = TD.make_tdmpc2(cfg)
+    params = TD.full_params(agent.init(jax.random.PRNGKey(0)).params)
+    env = BatchedEnv(tasks.make("cartpole_swingup"), 16)
+    s = env.reset(jax.random.PRNGKey(1))
+    for i in range(10):
+        s = env.step(s, jax.random.uniform(jax.random.PRNGKey(i), (16, 1), minval=-1, maxval=1))
+    frames = jnp.tile(s.obs, (1, 1, 1, cfg.frames))
+    z = agent.model.apply(params, frames, method=TD.Model.encode)
+    a = jax.random.uniform(jax.random.PRNGKey(2), (16, 1), minval=-1, maxval=1)
+    nz = agent.model.apply(params, z, a, method=TD.Model.next)
+    spread = float(jnp.mean(jnp.var(nz, 0)))
+    assert spread > 1e-4, spread

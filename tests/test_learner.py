@@ -1,0 +1,143 @@
+"""The learner's pieces against the reference code's formulas, written out in numpy: the REINFORCE
+actor loss and its gradient, the action bound's gradient, the critics' two targets, warm replay
+windows from stored beliefs and their write-back."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from elvis_mjx import actor_critic as AC
+from elvis_mjx import replay as RB
+from elvis_mjx.rssm import (
+    WorldModel,
+    WorldModelConfig,
+    init_world_model,
+    initial_belief,
+    stored_belief,
+    world_model_loss,
+)
+from tests.test_tdmpc2 import _two_hot_ce
+
+TINY = WorldModelConfig(action_size=2, deter=16, stoch=4, classes=4, hidden=16, depth=4, num_bins=31, bin_limit=10.0)
+TINY_AC = AC.ActorCriticConfig(horizon=4, critics=3, hidden=16, layers=1)
+
+
+def np_reinforce(mean, std, a, adv, w, eta):
+    logp = (-0.5 * ((a - mean) / std) ** 2 - np.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)
+    ent = (np.log(std) + 0.5 * np.log(2 * np.pi * np.e)).sum(-1)
+    return np.mean(w * (-eta * ent - logp * adv))
+
+
+def test_reinforce_loss_and_gradient_match_numpy():
+    rng = np.random.default_rng(0)
+    mean = rng.uniform(-0.8, 0.8, (4, 5, 2))
+    std = rng.uniform(0.1, 1.0, (4, 5, 2))
+    a = np.clip(mean + std * rng.normal(size=mean.shape), -1, 1)
+    adv, w = rng.normal(size=(4, 5)), 0.99 ** np.arange(4)[:, None] * np.ones((4, 5))
+    f = lambda m, s: AC.reinforce_loss(m, s, jnp.asarray(a), jnp.asarray(adv), jnp.asarray(w), 0.3)
+    np.testing.assert_allclose(
+        float(f(jnp.asarray(mean), jnp.asarray(std))), np_reinforce(mean, std, a, adv, w, 0.3), rtol=1e-5
+    )
+    g_mean, g_std = jax.grad(f, (0, 1))(jnp.asarray(mean, jnp.float32), jnp.asarray(std, jnp.float32))
+    # Analytic: d/dmean = -w A (a - mean) / std^2 / N; d/dstd = (-w η / std - w A ((a-mean)^2/std^3 - 1/std)) / N
+    n = w.size
+    np.testing.assert_allclose(
+        np.asarray(g_mean), -(w * adv)[..., None] * (a - mean) / std**2 / n, rtol=1e-4, atol=1e-7
+    )
+    expect_std = (-(w[..., None] * 0.3) / std - (w * adv)[..., None] * ((a - mean) ** 2 / std**3 - 1 / std)) / n
+    np.testing.assert_allclose(np.asarray(g_std), expect_std, rtol=1e-4, atol=1e-7)
+
+
+def test_bound_keeps_a_gradient_where_a_clip_has_none():
+    x = jnp.asarray([0.3, 1.5, -3.0])
+    np.testing.assert_allclose(np.asarray(AC.bound(x)), [0.3, 1.0, -1.0], atol=1e-7)
+    g_bound = np.asarray(jax.grad(lambda v: jnp.sum(AC.bound(v) * jnp.asarray([1.0, 2.0, 3.0])))(x))
+    g_clip = np.asarray(jax.grad(lambda v: jnp.sum(jnp.clip(v, -1, 1) * jnp.asarray([1.0, 2.0, 3.0])))(x))
+    np.testing.assert_allclose(g_bound, [1.0, 2.0 / 1.5, 3.0 / 3.0], rtol=1e-6)
+    assert g_clip[1] == 0.0 and g_clip[2] == 0.0 and np.all(g_bound != 0.0)
+
+
+def test_critic_loss_is_the_reference_sum_of_two_cross_entropies():
+    nets = AC.make_nets(TINY, TINY_AC)
+    kc, ks, kf, kr, kp = jax.random.split(jax.random.PRNGKey(0), 5)
+    feat = jnp.zeros((1, TINY.feat_size))
+    critic, slow = nets.critics.init(kc, feat), nets.critics.init(ks, feat)
+    feats = jax.random.normal(kf, (TINY_AC.horizon + 1, 6, TINY.feat_size))
+    ret = 3.0 * jax.random.normal(kr, (TINY_AC.horizon, 6))
+    weight = jnp.ones((TINY_AC.horizon + 1, 6)).at[3:, 2].set(0.0)
+    loss, metrics = AC.critic_loss(nets, critic, slow, feats, ret, weight, kp)
+    logits = np.asarray(nets.critics.apply(critic, feats[:-1]))  # [E, H, N, bins]
+    slow_v = np.asarray(AC.critic_values(nets, slow, feats[:-1]))  # [E, H, N]
+    pair = np.asarray(jax.random.permutation(kp, 3)[:2])
+    target = np.minimum(slow_v[pair[0]], slow_v[pair[1]])
+    ce = _two_hot_ce(logits, np.broadcast_to(np.asarray(ret), logits.shape[:-1]), 31, 10.0)
+    ce += _two_hot_ce(logits, np.broadcast_to(target, logits.shape[:-1]), 31, 10.0)
+    w = 0.99 ** np.arange(TINY_AC.horizon)[:, None] * np.asarray(weight[:-1])
+    np.testing.assert_allclose(float(loss), np.mean(w * ce), rtol=2e-5)
+    assert float(metrics["loss/critic_slowreg"]) > 0
+
+
+def _batch(key, b=2, t=5):
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    return {
+        "obs": jax.random.randint(k1, (b, t, 64, 64, 3), 0, 255).astype(jnp.uint8),
+        "action": jax.random.uniform(k2, (b, t, 2), minval=-1, maxval=1),
+        "reward": jnp.zeros((b, t)),
+        "cont": jnp.ones((b, t)),
+        "is_first": jnp.zeros((b, t), bool).at[1, 0].set(True),  # window 1 starts an episode
+        "belief_deter": jax.random.normal(k3, (b, t, TINY.deter)).astype(jnp.bfloat16),
+        "belief_stoch": jax.random.randint(k4, (b, t, TINY.stoch), 0, TINY.classes).astype(jnp.uint8),
+    }
+
+
+def test_a_window_starting_mid_episode_starts_from_the_stored_belief():
+    model, params = init_world_model(TINY, jax.random.PRNGKey(0))
+    batch = _batch(jax.random.PRNGKey(1))
+    key = jax.random.PRNGKey(2)
+    _, (_, posts) = world_model_loss(model, params, batch, key)
+    cold = {k: v for k, v in batch.items() if not k.startswith("belief_")}
+    _, (_, posts_cold) = world_model_loss(model, params, cold, key)
+    # Window 0 (mid-episode): its first step is the posterior after the stored belief.
+    stored = stored_belief(TINY, batch["belief_deter"][:, 0], batch["belief_stoch"][:, 0])
+    emb = model.apply(params, batch["obs"][:, 0], method=WorldModel.embed)
+    k0 = jax.random.split(key, 5)[0]  # observe's key for step 0
+    expect, _ = model.apply(params, stored, batch["action"][:, 0], emb, k0, method=WorldModel.obs_step)
+    np.testing.assert_allclose(np.asarray(posts.deter[0, 0]), np.asarray(expect.deter[0]), atol=1e-5)
+    assert not np.allclose(np.asarray(posts.deter[0, 0]), np.asarray(posts_cold.deter[0, 0]), atol=1e-3)
+    # Window 1 starts an episode: the stored belief is ignored, as a reset should.
+    np.testing.assert_allclose(np.asarray(posts.deter[:, 1]), np.asarray(posts_cold.deter[:, 1]), atol=1e-6)
+    z = initial_belief(TINY, (2,))
+    assert z.deter.shape == stored.deter.shape
+
+
+def test_write_latents_puts_each_posterior_before_the_next_row():
+    rb = RB.create(4 * 10, 4, (64, 64, 3), 2, latent=(TINY.deter, TINY.stoch))
+    for i in range(10):
+        row = {k: jnp.zeros(v.shape[1:], v.dtype) for k, v in rb.data.items()}
+        row["reward"] = jnp.full((4,), float(i))
+        rb = RB.add(rb, row)
+    # Three non-overlapping windows (rows a window shares with another get either's posterior).
+    t, env = jnp.asarray([[0, 1, 2, 3, 4], [5, 6, 7, 8, 9], [3, 4, 5, 6, 7]]), jnp.asarray([1, 1, 2])
+    st, se = RB.sample_index(rb, jax.random.PRNGKey(0), 3, 5)
+    assert st.shape == (3, 5) and se.shape == (3,) and bool(jnp.all(jnp.diff(st, axis=1) % 10 == 1))
+    deter = jnp.arange(3 * 5 * TINY.deter, dtype=jnp.float32).reshape(3, 5, TINY.deter) / 100
+    stoch = (jnp.arange(3 * 5 * TINY.stoch).reshape(3, 5, TINY.stoch) % TINY.classes).astype(jnp.uint8)
+    out = RB.write_latents(rb, t, env, deter, stoch)
+    t, env = np.asarray(t), np.asarray(env)
+    got_d = np.asarray(out.data["belief_deter"], np.float32)
+    got_s = np.asarray(out.data["belief_stoch"])
+    for i in range(3):
+        for j in range(4):  # row t+1 holds the posterior after row t
+            np.testing.assert_allclose(got_d[t[i, j + 1], env[i]], np.asarray(deter[i, j]), rtol=1e-2)
+            np.testing.assert_array_equal(got_s[t[i, j + 1], env[i]], np.asarray(stoch[i, j]))
+    # The rows no window wrote keep their zeros; each window's first row is never written.
+    written = {(int(t[i, j]), int(env[i])) for i in range(3) for j in range(1, 5)}
+    for r in range(10):
+        for e in range(4):
+            if (r, e) not in written:
+                assert not got_d[r, e].any()
+    assert dataclasses.is_dataclass(out)
