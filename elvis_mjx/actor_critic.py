@@ -160,7 +160,8 @@ def imagined_return(nets: Nets, params, feats, lam_scales: R.LambdaScales):
 
     rewards r_t = reward head at s_{t+1}, discount γ·cont(s_{t+1}), values μ_t = the mean of the
     online critics (the reference bootstraps from them too; the slow copy only regularises).
-    Returns (G [T-1, ...] for s_0..s_{T-2}, lambdas [T, ...], μ [T, ...], weights [T, ...]).
+    Returns (G [T-1, ...] for s_0..s_{T-2}, lambdas [T, ...], μ [T, ...], weights [T, ...],
+    gate norm [T, ...] (the normalised signal behind λ_t; zeros for fixed λ)).
     """
     c = nets.ac_cfg
     wm_params = params["wm"]
@@ -171,8 +172,12 @@ def imagined_return(nets: Nets, params, feats, lam_scales: R.LambdaScales):
     last = lambda x: jnp.moveaxis(x, 0, -1)
     values_ens_l = jnp.moveaxis(values_ens, 1, -1)
     if c.lambda_mode == "ucb":
-        lambdas = R.ucb_lambdas(values_ens_l, c.ucb_beta, c.lambda_min, c.lambda_max, lam_scales, c.lambda_schedule)
+        if not 0.0 <= c.lambda_min <= c.lambda_max <= 1.0:
+            raise ValueError(f"need 0 <= lambda_min <= lambda_max <= 1, got {c.lambda_min}, {c.lambda_max}")
+        norm = R.gate_norm(values_ens_l, c.ucb_beta, lam_scales)
+        lambdas = R.lambda_map(norm, c.lambda_min, c.lambda_max, c.lambda_schedule)
     else:
+        norm = jnp.zeros_like(values_ens_l[0])
         lambdas = R.fixed_lambdas(values_ens_l[0], c.lambda_fixed)
     mu = values_ens_l.mean(0)
     # Index t: r_t and γ_t describe the step s_t -> s_{t+1}.
@@ -182,7 +187,7 @@ def imagined_return(nets: Nets, params, feats, lam_scales: R.LambdaScales):
     # Weight of each imagined state: probability that the episode is still running.
     weight = jnp.cumprod(jnp.concatenate([jnp.ones_like(mu[..., :1]), g_next[..., :-1] / c.discount], -1), -1)
     first = lambda x: jnp.moveaxis(x, -1, 0)
-    return first(ret)[:-1], first(lambdas), first(mu), jax.lax.stop_gradient(first(weight))
+    return first(ret)[:-1], first(lambdas), first(mu), jax.lax.stop_gradient(first(weight)), first(norm)
 
 
 def imagine_with_actor(nets: Nets, params, start: Belief, key):
@@ -234,7 +239,7 @@ def actor_loss(nets: Nets, actor_params, params, start: Belief, norms: ACNorms, 
     # REINFORCE needs no gradient through the rollout: roll out with a frozen copy of the actor.
     roll_params = {**frozen, "actor": sg(actor_params) if reinforce else actor_params}
     feats, actions, ents = imagine_with_actor(nets, roll_params, start, key)
-    ret, lambdas, mu, weight = imagined_return(nets, roll_params, feats, norms.lam)
+    ret, lambdas, mu, weight, _ = imagined_return(nets, roll_params, feats, norms.lam)
     ret_scale = R.update_scale(norms.ret, ret[0], c.return_norm_rate)
     den = sg(jnp.maximum(ret_scale.value, 1.0))
     adv = (ret - sg(mu[:-1])) / den

@@ -29,9 +29,10 @@ class OptimConfig:
     wm_lr: float = 1e-4
     actor_lr: float = 3e-5
     critic_lr: float = 3e-5
-    wm_clip: float = 1000.0  # global-norm gradient clipping
-    ac_clip: float = 100.0
+    wm_clip: float = 10.0  # global-norm gradient clipping (reference grad_clip_norm, each part its own)
+    ac_clip: float = 10.0
     eps: float = 1e-8
+    actor_eps: float = 1e-5  # the reference's actor Adam epsilon
 
 
 @struct.dataclass
@@ -80,7 +81,7 @@ def make_agent(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig, opt_cfg: 
         "wm": optax.chain(optax.clip_by_global_norm(opt_cfg.wm_clip), optax.adam(opt_cfg.wm_lr, eps=opt_cfg.eps)),
         "actor": optax.chain(
             optax.clip_by_global_norm(opt_cfg.ac_clip),
-            optax.adam(opt_cfg.actor_lr, eps=opt_cfg.eps),
+            optax.adam(opt_cfg.actor_lr, eps=opt_cfg.actor_eps),
         ),
         "critic": optax.chain(
             optax.clip_by_global_norm(opt_cfg.ac_clip),

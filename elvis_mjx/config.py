@@ -73,6 +73,9 @@ class Config:
     bin_limit: float = _f(10.0, "two-hot bins span [-limit, limit] in symlog space")
     dtype: str = _f("float32", "compute dtype: float32 | bfloat16 (params stay float32)")
     wm_lr: float = _f(1e-4, "world model learning rate")
+    wm_clip: float = _f(10.0, "global-norm gradient clip of the world model")
+    ac_clip: float = _f(10.0, "global-norm gradient clip of the actor and of the critics (each its own)")
+    kl_dyn_scale: float = _f(1.0, "weight of the dynamics KL(sg(post) || prior); the representation KL has 0.1")
     ac_lr: float = _f(3e-5, "actor and critic learning rate")
     # -- actor-critic and the shared return
     imag_horizon: int = _f(16, "imagination horizon for actor-critic learning")
@@ -112,7 +115,16 @@ class Config:
     max_std: float = _f(1.0, "planner max std")
     policy_samples_min: int = _f(6, "actor candidates in the first mode (the reference's num_pi_trajs)")
     policy_samples_max: int = _f(58, "actor candidates in the last mode (spread linearly; reference: samples - 6)")
-    explore_std: float = _f(0.3, "Gaussian noise on the planner's action while training")
+    uncertainty_bonus: float = _f(
+        0.01,
+        "while training, the planner's score adds this x sum_t 0.97^t of the normalised gate signal "
+        "(optimism where the critics disagree; the reference's unc_beta; 0 = off)",
+    )
+    explore_std: float = _f(
+        -1.0,
+        "std of the Gaussian noise on the planner's action while training (-1 = the chosen mode's planner "
+        "std at its first step, the reference's)",
+    )
     tdmpc2_samples: int = _f(512, "tdmpc2: MPPI samples per step (elites = 1/8, policy trajectories = 3/64 of them)")
     # -- evaluation and outputs
     eval_every: int = _f(50_000, "agent steps between evaluations (0 = only at the end)")
@@ -299,8 +311,18 @@ PRESETS: dict[str, dict] = {
 AGENT_PRESETS: dict[str, dict] = {
     "elvis": dict(),
     # DreamerV3's own choices: REINFORCE actor with entropy 3e-4 on returns scaled by max(1, P95 - P5),
-    # a slow critic at rate 0.02, and its discount 1 - 1/333.
-    "dreamerv3": dict(entropy=3e-4, slow_critic_rate=0.02, discount=0.997, actor_grad="reinforce"),
+    # a slow critic at rate 0.02, its discount 1 - 1/333, KL scales 0.5 / 0.1, no action noise
+    # beyond the actor's own sampling (its clipping is adaptive; 1000 / 100 stand in for it).
+    "dreamerv3": dict(
+        entropy=3e-4,
+        slow_critic_rate=0.02,
+        discount=0.997,
+        actor_grad="reinforce",
+        kl_dyn_scale=0.5,
+        wm_clip=1000.0,
+        ac_clip=100.0,
+        explore_std=0.0,
+    ),
     "tdmpc2": dict(),
 }
 

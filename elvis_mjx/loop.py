@@ -64,6 +64,7 @@ def model_configs(cfg: Config, action_size: int, episode_length: int):
         depth=cfg.depth,
         num_bins=cfg.num_bins,
         bin_limit=cfg.bin_limit,
+        dyn_scale=cfg.kl_dyn_scale,
         dtype=cfg.dtype,
     )
     dreamer = cfg.agent == "dreamerv3"
@@ -92,10 +93,13 @@ def model_configs(cfg: Config, action_size: int, episode_length: int):
         min_std=cfg.min_std,
         max_std=cfg.max_std,
         elites=cfg.elites,
+        uncertainty_bonus=cfg.uncertainty_bonus,
         policy_samples_min=cfg.policy_samples_min,
         policy_samples_max=cfg.policy_samples_max,
     )
-    opt = OptimConfig(wm_lr=cfg.wm_lr, actor_lr=cfg.ac_lr, critic_lr=cfg.ac_lr)
+    opt = OptimConfig(
+        wm_lr=cfg.wm_lr, actor_lr=cfg.ac_lr, critic_lr=cfg.ac_lr, wm_clip=cfg.wm_clip, ac_clip=cfg.ac_clip
+    )
     return wm, ac, plan, opt
 
 

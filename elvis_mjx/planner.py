@@ -42,6 +42,8 @@ class PlannerConfig:
     select: str = "mean"  # "mean": first action of the best mode's mean (paper); "gumbel": ref code
     elites: int = 8  # weights use each mode's top-`elites` samples (reference code); 0 = all K (paper)
     top_k: int = 8  # how many best samples PlanResult keeps for the viewer
+    uncertainty_bonus: float = 0.01  # training-time score bonus per normalised gate signal (ref. unc_beta)
+    bonus_depth: float = 0.97  # its per-step decay (reference gamma_depth)
 
     def __post_init__(self):
         for name in ("horizon", "modes", "samples", "iterations"):
@@ -133,7 +135,8 @@ def plan(
 
     prior_actions [H, A]: the actor prior's action sequence a^π (e.g. its mean along an imagined
     rollout). policy_samples [M, K, H, A] (optional): actor-sampled candidates used where
-    `_policy_mask` is set. explore_std: training-time Gaussian noise on the executed action.
+    `_policy_mask` is set. explore_std: training-time Gaussian noise on the executed action, with
+    this std, or when negative with the chosen mode's own std at its first step (reference code).
     """
     m, k, h = cfg.modes, cfg.samples, cfg.horizon
     a_dim = prior_actions.shape[-1]
@@ -175,8 +178,9 @@ def plan(
         z = (top_s - top_s[0]) / (jnp.abs(top_s[0]) + cfg.delta) / cfg.temperature
         pick = jnp.argmax(z + jax.random.gumbel(k_sel, z.shape))
         action = samples[best_mode, top_i[pick], 0]
-    if explore_std > 0:
-        action = action + explore_std * jax.random.normal(k_noise, action.shape)
+    if explore_std != 0:
+        noise_std = std[best_mode, 0] if explore_std < 0 else explore_std
+        action = action + noise_std * jax.random.normal(k_noise, action.shape)
     action = jnp.clip(action, -1.0, 1.0)
     flat_scores = scores.reshape(-1)
     top_scores, top_idx = jax.lax.top_k(flat_scores, min(cfg.top_k, m * k))

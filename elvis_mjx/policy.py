@@ -39,14 +39,23 @@ def init_act_state(nets: AC.Nets, plan_cfg: P.PlannerConfig, num_envs: int) -> A
     )
 
 
-def make_world_model_score(nets: AC.Nets, params, norms: AC.ACNorms, belief: Belief, key):
-    """score_fn(actions [N, H, A]) -> G_0 [N] from one env's belief [..]."""
+def make_world_model_score(
+    nets: AC.Nets, params, norms: AC.ACNorms, belief: Belief, key, bonus: float = 0.0, depth: float = 0.97
+):
+    """score_fn(actions [N, H, A]) -> G_0 [N] from one env's belief [..].
+
+    bonus > 0 (training only, the reference's `unc_beta` with `gamma_depth`) adds
+    bonus * Σ_t depth^t norm_t over the states s_0..s_{H-1}: optimism where the critics' gate signal
+    is high.
+    """
 
     def score(actions):
-        n = actions.shape[0]
+        n, h = actions.shape[:2]
         start = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), belief)
         traj = imagine_actions(nets.wm, params["wm"], start, jnp.swapaxes(actions, 0, 1), key, mode=True)
-        ret, *_ = AC.imagined_return(nets, params, features(traj), norms.lam)
+        ret, _, _, _, norm = AC.imagined_return(nets, params, features(traj), norms.lam)
+        if bonus:
+            ret = ret.at[0].add(bonus * jnp.sum((depth ** jnp.arange(h))[:, None] * norm[:h], 0))
         return ret[0]
 
     return score
@@ -122,7 +131,8 @@ def act(
                 pol = pol.reshape((plan_cfg.modes, n_pol) + pol.shape[1:])
                 pad = jnp.zeros((plan_cfg.modes, plan_cfg.samples - n_pol) + pol.shape[2:])
                 pol = jnp.concatenate([pol, pad], 1)
-            score = make_world_model_score(nets, params, norms, belief_i, k_score)
+            bonus = plan_cfg.uncertainty_bonus if stochastic else 0.0
+            score = make_world_model_score(nets, params, norms, belief_i, k_score, bonus, plan_cfg.bonus_depth)
             return P.plan(score, pstate_i, prior, k_p, plan_cfg, policy_samples=pol, explore_std=explore_std)
 
         result = jax.vmap(plan_one)(post, pstate, keys)

@@ -146,6 +146,15 @@ def lambda_map(norm, lam_min: float, lam_max: float, schedule: str = "sigmoid", 
     raise ValueError(f"lambda_schedule must be 'linear' or 'sigmoid', got {schedule!r}")
 
 
+def gate_norm(values_ens, beta: float, scales: LambdaScales) -> jax.Array:
+    """norm = (x - offset) / (value + 1e-6) [...] of the gate signal in force (UCB once
+    `scales.ucb_on`, else the relative spread) over an ensemble [E, ...]; scales not updated."""
+    ucb, spread = gate_signals(values_ens, beta)
+    norm_ucb = (ucb - scales.ucb.offset) / (scales.ucb.value + 1e-6)
+    norm_spread = (spread - scales.spread.offset) / (scales.spread.value + 1e-6)
+    return jnp.where(scales.ucb_on, norm_ucb, norm_spread)
+
+
 def ucb_lambdas(
     values_ens,
     beta: float,
@@ -156,18 +165,12 @@ def ucb_lambdas(
 ) -> jax.Array:
     """λ_t [...] in [lam_min, lam_max] from an ensemble of values [E, ...] (reference code).
 
-    norm = (x - offset) / (value + 1e-6) with the running scale of the signal in force (UCB once
-    `scales.ucb_on`, else the relative spread); the scales are not updated here. With flat critics
-    (early training) x sits near the scale's offset and λ_t near λ_max: look far ahead until the
-    critics have something to say.
+    The map of `gate_norm`: with flat critics (early training) x sits near the scale's offset and
+    λ_t near λ_max: look far ahead until the critics have something to say.
     """
     if not 0.0 <= lam_min <= lam_max <= 1.0:
         raise ValueError(f"need 0 <= lam_min <= lam_max <= 1, got {lam_min}, {lam_max}")
-    ucb, spread = gate_signals(values_ens, beta)
-    norm_ucb = (ucb - scales.ucb.offset) / (scales.ucb.value + 1e-6)
-    norm_spread = (spread - scales.spread.offset) / (scales.spread.value + 1e-6)
-    norm = jnp.where(scales.ucb_on, norm_ucb, norm_spread)
-    return lambda_map(norm, lam_min, lam_max, schedule)
+    return lambda_map(gate_norm(values_ens, beta, scales), lam_min, lam_max, schedule)
 
 
 def fixed_lambdas(like, lam: float) -> jax.Array:

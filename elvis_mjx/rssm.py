@@ -32,10 +32,10 @@ class WorldModelConfig:
     hidden: int = 512  # MLP width
     depth: int = 32  # CNN channels of the first layer
     unimix: float = 0.01  # uniform mixture in the latent categoricals
-    num_bins: int = 255  # two-hot bins (symlog space) for reward and values
-    bin_limit: float = 20.0  # bins span [-bin_limit, bin_limit] in symlog space
+    num_bins: int = 101  # two-hot bins (symlog space) for reward and values
+    bin_limit: float = 10.0  # bins span [-bin_limit, bin_limit] in symlog space
     kl_free: float = 1.0  # free nats per time step (summed over latents)
-    dyn_scale: float = 0.5  # KL(sg(post) || prior)
+    dyn_scale: float = 1.0  # KL(sg(post) || prior) (reference 1.0; DreamerV3 0.5)
     rep_scale: float = 0.1  # KL(post || sg(prior))
     dtype: str = "float32"  # compute dtype: "float32" or "bfloat16" (params stay float32)
 

@@ -141,3 +141,28 @@ def test_write_latents_puts_each_posterior_before_the_next_row():
             if (r, e) not in written:
                 assert not got_d[r, e].any()
     assert dataclasses.is_dataclass(out)
+
+
+def test_planner_uncertainty_bonus_adds_the_depth_weighted_gate_signal():
+    """Training-time optimism (reference unc_beta, gamma_depth): score + b Σ_t 0.97^t norm_t."""
+    from elvis_mjx.agent import OptimConfig, make_agent
+    from elvis_mjx.policy import make_world_model_score
+    from elvis_mjx.rssm import features, imagine_actions
+
+    agent = make_agent(TINY, TINY_AC, OptimConfig())
+    st = agent.init(jax.random.PRNGKey(0))
+    # Critics that disagree: perturb the heads so the gate signal varies across states.
+    params = jax.tree.map(lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(5), x.shape), st.params)
+    belief = jax.tree.map(lambda x: x[0], initial_belief(TINY, (1,)))
+    acts = jax.random.uniform(jax.random.PRNGKey(1), (7, 6, 2), minval=-1, maxval=1)
+    key = jax.random.PRNGKey(2)
+    plain = make_world_model_score(agent.nets, params, st.norms, belief, key)(acts)
+    bonus = make_world_model_score(agent.nets, params, st.norms, belief, key, bonus=0.5, depth=0.9)(acts)
+    start = jax.tree.map(lambda x: jnp.broadcast_to(x, (7,) + x.shape), belief)
+    traj = imagine_actions(agent.nets.wm, params["wm"], start, jnp.swapaxes(acts, 0, 1), key, mode=True)
+    vals = np.asarray(AC.critic_values(agent.nets, params["critic"], features(traj)))  # [E, H+1, N]
+    mu, sd = vals.mean(0), vals.std(0)
+    norm = (1 + sd / (np.abs(mu) + 1e-6) - 0.0) / (1.0 + 1e-6)  # spread gate, scales at offset 0 / value 1
+    expect = 0.5 * np.sum(0.9 ** np.arange(6)[:, None] * norm[:6], 0)
+    np.testing.assert_allclose(np.asarray(bonus - plain), expect, rtol=1e-4, atol=1e-5)
+    assert np.ptp(expect) > 0
