@@ -6,7 +6,7 @@
 One "update" = world-model ELBO step + imagined actor-critic step (imagination from every posterior
 state of the batch) + slow-critic EMA, exactly `Agent.update`. `--updates` of them run in one
 jitted `lax.scan`; the table gives updates/s, replayed sequence steps/s (updates/s x B x T) and
-XLA's FLOP count per update.
+the matmul FLOPs per update (bench/flops.py: loops counted as often as they run).
 """
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from bench.common import print_table, save, timed, xla_flops  # noqa: E402
+from bench.common import print_table, save, timed  # noqa: E402
+from bench.flops import matmul_flops  # noqa: E402
 from elvis_mjx.agent import make_agent  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.loop import model_configs  # noqa: E402
@@ -52,7 +53,7 @@ def measure(preset: str, dtype: str, b: int, t: int, updates: int, action_size: 
         return jax.lax.scan(body, state, jax.random.split(key, updates))[0].updates
 
     c, sec, _ = timed(run, state, jax.random.PRNGKey(2))
-    flops = xla_flops(agent.update, state, batch, jax.random.PRNGKey(0))
+    flops = matmul_flops(agent.update, state, batch, jax.random.PRNGKey(0)).flops
     n_params = sum(x.size for x in jax.tree.leaves(state.params))
     ups = updates / sec
     return [preset, dtype, f"{b}x{t}", n_params, ups, ups * b * t, flops / 1e9, ups * flops / 1e12, c]

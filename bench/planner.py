@@ -20,7 +20,8 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from bench.common import print_table, save, timed, xla_flops  # noqa: E402
+from bench.common import print_table, save, timed  # noqa: E402
+from bench.flops import matmul_flops  # noqa: E402
 from elvis_mjx.agent import make_agent  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.loop import model_configs  # noqa: E402
@@ -57,7 +58,7 @@ def measure(preset, num_envs, modes, samples, horizon, iterations, steps, action
         return jax.lax.scan(one, a_state, jax.random.split(key, steps))[1]
 
     c, sec, _ = timed(run, a0, jax.random.PRNGKey(2))
-    flops = xla_flops(one, a0, jax.random.PRNGKey(0))
+    flops = matmul_flops(one, a0, jax.random.PRNGKey(0)).flops
     per_act = sec / steps
     kind = jax.devices()[0].device_kind
     peak = peak_for(kind)

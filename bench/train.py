@@ -24,7 +24,8 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from bench.common import print_table, save, timed, xla_flops  # noqa: E402
+from bench.common import print_table, save, timed  # noqa: E402
+from bench.flops import matmul_flops  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.loop import make_trainer  # noqa: E402
 
@@ -85,9 +86,9 @@ def measure(preset, task, agent, ratio, num_envs, chunk, batch_size=None, **kw):
 
     _, t_upd, _ = timed(updates, carry.agent, carry.replay)
     per_step = sec / chunk
-    # FLOPs (XLA's count): acting per env step, and one update.
-    act_flops = xla_flops(act_fn, carry.act, e.obs, e.first, k) / num_envs
-    upd_flops = xla_flops(one, carry.agent, k, carry.replay)
+    # Matmul FLOPs (loops times their trip counts): acting per env step, and one update.
+    act_flops = matmul_flops(act_fn, carry.act, e.obs, e.first, k).flops / num_envs
+    upd_flops = matmul_flops(one, carry.agent, k, carry.replay).flops
     return [
         agent + (" (host updates)" if tr.host_updates else ""),
         task,
