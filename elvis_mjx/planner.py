@@ -23,6 +23,7 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 
@@ -42,6 +43,7 @@ class PlannerConfig:
     select: str = "mean"  # "mean": first action of the best mode's mean (paper); "gumbel": ref code
     elites: int = 8  # weights use each mode's top-`elites` samples (reference code); 0 = all K (paper)
     top_k: int = 8  # how many best samples PlanResult keeps for the viewer
+    reuse_policy_scores: bool = True  # score the actor's candidates once per call, not per iteration
     uncertainty_bonus: float = 0.01  # training-time score bonus per normalised gate signal (ref. unc_beta)
     bonus_depth: float = 0.97  # its per-step decay (reference gamma_depth)
 
@@ -111,15 +113,15 @@ def _elite_scores(scores: jax.Array, elites: int) -> jax.Array:
     return jnp.where(scores >= kth, scores, -jnp.inf)
 
 
-def _policy_mask(cfg: PlannerConfig) -> jax.Array:
-    """[M, K] True where sample k of mode m is an actor sample."""
+def _policy_mask(cfg: PlannerConfig) -> np.ndarray:
+    """[M, K] True where sample k of mode m is an actor sample (static: numpy)."""
     if cfg.policy_samples_max == 0:
-        return jnp.zeros((cfg.modes, cfg.samples), bool)
+        return np.zeros((cfg.modes, cfg.samples), bool)
     if cfg.modes == 1:
-        counts = jnp.array([cfg.policy_samples_max])
+        counts = np.array([cfg.policy_samples_max])
     else:
-        counts = jnp.round(jnp.linspace(cfg.policy_samples_min, cfg.policy_samples_max, cfg.modes)).astype(jnp.int32)
-    return jnp.arange(cfg.samples)[None, :] < counts[:, None]
+        counts = np.round(np.linspace(cfg.policy_samples_min, cfg.policy_samples_max, cfg.modes)).astype(np.int32)
+    return np.arange(cfg.samples)[None, :] < counts[:, None]
 
 
 def plan(
@@ -148,6 +150,12 @@ def plan(
     mean = alpha * prior_actions[None] + (1 - alpha) * base
     std = jnp.full((m, h, a_dim), cfg.max_std)
     pmask = _policy_mask(cfg)
+    # The actor's candidates are the same sequences in every iteration, and the score function is
+    # deterministic: score them once, and each iteration only the Gaussian samples (static indices).
+    reuse = policy_samples is not None and cfg.reuse_policy_scores and pmask.any()
+    if reuse:
+        pol_idx, rand_idx = np.flatnonzero(pmask), np.flatnonzero(~pmask)
+        pol_scores = score_fn(policy_samples.reshape(m * k, h, a_dim)[pol_idx])
 
     def iteration(carry, key_l):
         mean, std, _, _ = carry
@@ -155,7 +163,12 @@ def plan(
         samples = jnp.clip(mean[:, None] + std[:, None] * eps, -1.0, 1.0)
         if policy_samples is not None:
             samples = jnp.where(pmask[:, :, None, None], policy_samples, samples)
-        scores = score_fn(samples.reshape(m * k, h, a_dim)).reshape(m, k)
+        flat = samples.reshape(m * k, h, a_dim)
+        if reuse:
+            scores = jnp.zeros(m * k).at[pol_idx].set(pol_scores).at[rand_idx].set(score_fn(flat[rand_idx]))
+            scores = scores.reshape(m, k)
+        else:
+            scores = score_fn(flat).reshape(m, k)
         scores = jnp.where(jnp.isfinite(scores), scores, -jnp.inf)
         w = mode_weights(_elite_scores(scores, cfg.elites), cfg.temperature, cfg.delta)
         new_mean = jnp.einsum("mk,mkha->mha", w, samples)

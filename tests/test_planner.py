@@ -109,3 +109,34 @@ def test_gumbel_selection_returns_an_elite_first_action():
     cfg = PlannerConfig(horizon=2, modes=2, samples=32, iterations=4, select="gumbel", elites=4)
     res = plan(bimodal, PlannerState.create(cfg, 1), jnp.zeros((2, 1)), jax.random.PRNGKey(5), cfg)
     assert float(bump(res.action[0])) > 0.5
+
+
+def test_policy_scores_once_per_call_equal_scoring_them_every_iteration():
+    """The actor's candidates are scored once per call (they do not change across iterations): the
+    plan, every mode's mean and std agree with the plain per-iteration scoring, and the score's
+    matmul work (counted with loop trip counts) shrinks by exactly the skipped sequences."""
+    import dataclasses
+
+    from bench.flops import matmul_flops
+
+    cfg = PlannerConfig(
+        horizon=6, modes=3, samples=16, iterations=4, elites=4, policy_samples_min=2, policy_samples_max=12
+    )
+    target = jnp.linspace(-0.5, 0.5, 6)[:, None]
+    w = jnp.linspace(0.0, 0.1, 6)[:, None]
+    pol = jax.random.uniform(jax.random.PRNGKey(3), (3, 16, 6, 1), minval=-1, maxval=1)
+
+    def score(a):  # a [N, 6, 1]: the bowl plus a small linear term through one matmul per sequence
+        return bowl(target)(a) + (a[..., 0] @ w)[:, 0]
+
+    state = PlannerState.create(cfg, 1)
+    prior = jnp.zeros((6, 1))
+    slow_cfg = dataclasses.replace(cfg, reuse_policy_scores=False)
+    run = lambda c: plan(score, state, prior, jax.random.PRNGKey(0), c, policy_samples=pol)
+    fast, slow = run(cfg), run(slow_cfg)
+    for f in ("action", "mean", "std", "mode_scores", "top_scores"):
+        np.testing.assert_allclose(np.asarray(getattr(fast, f)), np.asarray(getattr(slow, f)), atol=1e-6, err_msg=f)
+    n_pol = 2 + 7 + 12  # round(linspace(2, 12, 3)) actor candidates in all
+    per_seq = 2 * 6  # one [6] @ [6, 1] product per scored sequence
+    saved = matmul_flops(lambda: run(slow_cfg)).flops - matmul_flops(lambda: run(cfg)).flops
+    assert saved == per_seq * (4 - 1) * n_pol  # the candidates' scoring in iterations 2..4
