@@ -100,11 +100,14 @@ def resolve_config(args: argparse.Namespace):
             detail = ", ".join(f"{k}: run has {a!r}, got {b!r}" for k, (a, b) in clash.items())
             raise BadInput(f"--resume: config does not match the run in {logdir} ({detail})")
         cfg = old.replace(**{k: v for k, v in overrides.items() if k in RESUMABLE_FIELDS})
+        print(f"resuming the run in {logdir}")
     else:
         try:
             cfg = make_config(preset, **overrides)
         except ValueError as err:
             raise BadInput(str(err)) from err
+        why = "given" if args.preset else ("an accelerator is visible" if preset == "default" else "no accelerator")
+        print(f"preset {preset} ({why}), agent {cfg.agent}")
         if (logdir / "checkpoints").exists() and any((logdir / "checkpoints").iterdir()):
             raise BadInput(f"{logdir} already holds a run; pass --resume or choose another --logdir")
     if cfg.task not in tasks.names():
@@ -243,7 +246,7 @@ def run(cfg, log=print, stop: StopRequest | None = None) -> dict:
     summary = {
         "logdir": str(logdir),
         "agent_steps": env_steps,
-        "last_eval_return": last_eval,
+        "last_eval_return": None if np.isnan(last_eval) else last_eval,  # JSON has no NaN
         "wall_seconds": time.time() - t0,
         "first_chunk_seconds": compile_s,
         "updates": int(carry.agent.updates),
@@ -278,15 +281,15 @@ def main(argv: list[str] | None = None) -> int:
     logdir = summary["logdir"]
     print(
         f"{'stopped (' + summary['stopped'] + ')' if summary['stopped'] else 'done'}: "
-        f"{summary['agent_steps']} agent steps in {summary['wall_seconds']:.0f} s; "
-        f"last eval return {summary['last_eval_return']:.1f}"
+        f"{summary['agent_steps']} agent steps in {summary['wall_seconds']:.0f} s"
+        + (f"; last eval return {summary['last_eval_return']:.1f}" if summary["last_eval_return"] is not None else "")
     )
     names = ("config.json", "metrics.jsonl", "curves.png", "tb", "videos", "rollouts", "checkpoints")
     paths = [pathlib.Path(logdir, n) for n in names]
     written = [p.name + "/" * p.is_dir() for p in paths if p.exists()]
     print(f"outputs in {logdir}: {', '.join(written)}")
     print(f"view them: python -m viewer {logdir}")
-    print(json.dumps(summary))
+    print(json.dumps(summary, allow_nan=False))
     return 0
 
 

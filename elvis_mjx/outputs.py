@@ -24,13 +24,15 @@ class MetricsLogger:
             self.writer = SummaryWriter(str(logdir / "tb"))
 
     def log(self, step: int, metrics: dict) -> None:
+        """One JSON line; a non-finite value is left out of it (JSON has no NaN), so every line
+        parses with any JSON reader and readers test `name in row`."""
         clean = {k: float(v) for k, v in metrics.items()}
+        clean = {k: v for k, v in clean.items() if math.isfinite(v)}
         with self.path.open("a") as f:
-            f.write(json.dumps({"step": int(step), "time": time.time(), **clean}) + "\n")
+            f.write(json.dumps({"step": int(step), "time": time.time(), **clean}, allow_nan=False) + "\n")
         if self.writer is not None:
             for k, v in clean.items():
-                if math.isfinite(v):
-                    self.writer.add_scalar(k, v, int(step))
+                self.writer.add_scalar(k, v, int(step))
             self.writer.flush()
 
     def close(self):

@@ -49,9 +49,22 @@ def replay_bytes(capacity: int, num_envs: int, obs_shape, action_size, latent=No
     return total
 
 
+def host_available_bytes() -> int | None:
+    """MemAvailable of this machine (Linux /proc/meminfo), else None."""
+    try:
+        for line in open("/proc/meminfo"):
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
 def device_free_bytes(device=None) -> int | None:
-    """Free memory of the device if the backend reports it (GPU/TPU), else None (CPU)."""
+    """Free memory of the device: what the backend reports (GPU/TPU), host RAM on the CPU."""
     device = device or jax.devices()[0]
+    if device.platform == "cpu":
+        return host_available_bytes()
     try:
         stats = device.memory_stats()
     except Exception:  # noqa: BLE001 - backends without stats
@@ -67,7 +80,7 @@ def check_fits(capacity: int, num_envs: int, obs_shape, action_size, latent=None
     free = device_free_bytes()
     if free is not None and need > headroom * free:
         raise MemoryError(
-            f"replay of {capacity} transitions needs {need / 2**30:.1f} GiB but the device has "
+            f"replay of {capacity} transitions needs {need / 2**30:.1f} GiB but the device (host RAM on the CPU) has "
             f"{free / 2**30:.1f} GiB free (at most {headroom:.0%} of it may go to replay); lower --replay-capacity"
         )
     return need

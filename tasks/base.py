@@ -14,7 +14,9 @@ read from the same quantities dm_control reads:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 from typing import Any
 
 import jax
@@ -22,7 +24,11 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
+
+# mujoco.mjx prints "Failed to import warp / mujoco_warp" on stdout when the optional Warp backend is
+# absent; the tasks use MJX's JAX backend, so the message is noise in every run's output.
+with contextlib.redirect_stdout(io.StringIO()):
+    from mujoco import mjx
 
 from tasks import assets
 

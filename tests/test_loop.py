@@ -132,6 +132,7 @@ def _digest(folder: pathlib.Path) -> dict:
         (["--steps=0"], "steps must be >= 1"),
         (["--preset=huge"], "invalid choice"),
         (["--modes=-1"], "modes must be >= 1"),
+        (["--replay-capacity=1000000000"], "lower --replay-capacity"),
     ],
 )
 def test_bad_input_exits_2(args, message, cache_env, tmp_path):
@@ -248,3 +249,22 @@ def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_en
     assert moved(carry.agent.params["actor"], actor_before) == 0.0  # world model only
     # Acting (20 steps after the seed phase) stored non-zero beliefs; the updates rewrote their rows.
     assert float(jnp.abs(carry.replay.data["belief_deter"].astype(jnp.float32)).max()) > 0
+
+
+def test_metrics_lines_are_strict_json_and_imports_print_nothing(tmp_path, cache_env):
+    """JSON has no NaN: a non-finite metric is left out of its line. Importing the tasks prints
+    nothing (mujoco.mjx's note about the absent Warp backend is swallowed)."""
+    from elvis_mjx.outputs import MetricsLogger
+
+    log = MetricsLogger(tmp_path, tensorboard=False)
+    log.log(7, {"eval/return_mean": float("nan"), "loss/x": 1.5, "loss/y": float("inf")})
+
+    def no_constants(name):
+        raise ValueError(f"non-JSON constant {name}")
+
+    row = json.loads((tmp_path / "metrics.jsonl").read_text().strip(), parse_constant=no_constants)
+    assert row["step"] == 7 and row["loss/x"] == 1.5 and "eval/return_mean" not in row and "loss/y" not in row
+    out = subprocess.run(
+        [sys.executable, "-c", "import tasks, elvis_mjx.loop"], env=cache_env, capture_output=True, text=True, cwd=ROOT
+    )
+    assert out.returncode == 0 and out.stdout == "", out.stdout
