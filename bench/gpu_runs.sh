@@ -15,6 +15,8 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 source bench/gpu_env.sh
+# Compilation is CPU-bound: runs of one settings file share compiled programs through XLA's cache.
+export JAX_COMPILATION_CACHE_DIR="${JAX_COMPILATION_CACHE_DIR:-/tmp/elvis_xla_cache}" JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0
 OUT="${OUT:-bench/out}"; runs="${RUNS:-/tmp/learn_runs}"; mkdir -p "$OUT" "$runs"
 site_path="${PYTHONPATH#"$PWD"}"  # the carried wheels' folder (":/tmp/..."), without this checkout
 
@@ -28,7 +30,8 @@ for d in sorted(p for p in pathlib.Path(sys.argv[1]).iterdir() if p.is_dir()):
     sps = [r["perf/sps"] for r in rows if "perf/sps" in r]
     ent = [(r["step"], r["train/actor_entropy"]) for r in rows if r.get("train/actor_entropy")]
     last = max((r["step"] for r in rows), default=0)
-    cells = " ".join(f"{r['step']}:{r['eval/return_mean']:.1f}±{r['eval/return_std']:.1f}" for r in ev)
+    extra = lambda r: "".join(f" {k[5:]}={v:.2f}" for k, v in r.items() if k.startswith("eval/r_"))  # sand_spray
+    cells = " ".join(f"{r['step']}:{r['eval/return_mean']:.1f}±{r['eval/return_std']:.1f}{extra(r)}" for r in ev)
     e = f"entropy {ent[-1][1]:.2f}@{ent[-1][0]}" if ent else ""
     print(d.name, f"steps {last}", f"sps {sps[-1]:.1f}" if sps else "", e, "| eval:", cells)
 PY
@@ -45,13 +48,14 @@ case "${1:-}" in
       resume=""
       [ -n "$(ls "$runs/$name/checkpoints" 2>/dev/null | grep -E '^[0-9]+$')" ] && resume="--resume"
       (cd "$dir" && PYTHONPATH="$PWD$site_path" setsid nohup python3 train.py ${COMMON:-} $rest \
-        --logdir "$runs/$name" $resume >> "$runs/$name.log" 2>&1 < /dev/null &)
+        --logdir "$runs/$name" $resume >> "$runs/$name.log" 2>&1 < /dev/null & echo $! >> "$runs/.pids")
       echo "started $name in $dir"
     done < "$2"
     ;;
   poll)
     end=$((SECONDS + ${2:-0}))
-    while [ $SECONDS -lt $end ] && pgrep -f "train.py" > /dev/null; do sleep 20; report > /dev/null; done
+    alive() { for p in $(cat "$runs/.pids" 2>/dev/null); do kill -0 "$p" 2>/dev/null && return 0; done; return 1; }
+    while [ $SECONDS -lt $end ] && alive; do sleep 20; report > /dev/null; done
     report
     ;;
   probe)
