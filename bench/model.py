@@ -38,8 +38,8 @@ def fake_batch(key, b, t, a):
     }
 
 
-def measure(preset: str, dtype: str, b: int, t: int, updates: int, action_size: int = 6):
-    cfg = make_config(preset, dtype=dtype, batch_size=b, seq_len=t)
+def measure(preset: str, dtype: str, b: int, t: int, updates: int, action_size: int = 6, unroll: int = 1):
+    cfg = make_config(preset, dtype=dtype, batch_size=b, seq_len=t, scan_unroll=unroll)
     wm, ac, _, opt = model_configs(cfg, action_size, 500)
     agent = make_agent(wm, ac, opt)
     state = jax.jit(agent.init)(jax.random.PRNGKey(0))
@@ -56,7 +56,7 @@ def measure(preset: str, dtype: str, b: int, t: int, updates: int, action_size: 
     flops = matmul_flops(agent.update, state, batch, jax.random.PRNGKey(0)).flops
     n_params = sum(x.size for x in jax.tree.leaves(state.params))
     ups = updates / sec
-    return [preset, dtype, f"{b}x{t}", n_params, ups, ups * b * t, flops / 1e9, ups * flops / 1e12, c]
+    return [preset, dtype, f"{b}x{t}", unroll, n_params, ups, ups * b * t, flops / 1e9, ups * flops / 1e12, c]
 
 
 def main():
@@ -65,14 +65,27 @@ def main():
     p.add_argument("--dtypes", nargs="*", default=["float32", "bfloat16"])
     p.add_argument("--batch", nargs="*", default=["16x64"], help="BxT shapes")
     p.add_argument("--updates", type=int, default=20)
+    p.add_argument("--unroll", nargs="*", type=int, default=[1], help="scan unroll factors to compare")
     a = p.parse_args()
     rows = []
     for shape in a.batch:
         b, t = (int(v) for v in shape.split("x"))
         for dt in a.dtypes:
-            rows.append(measure(a.preset, dt, b, t, a.updates))
-            print(rows[-1], flush=True)
-    header = ["preset", "dtype", "batch", "params", "updates/s", "seq steps/s", "GFLOP/update", "TFLOP/s", "compile s"]
+            for u in a.unroll:
+                rows.append(measure(a.preset, dt, b, t, a.updates, unroll=u))
+                print(rows[-1], flush=True)
+    header = [
+        "preset",
+        "dtype",
+        "batch",
+        "unroll",
+        "params",
+        "updates/s",
+        "seq steps/s",
+        "GFLOP/update",
+        "TFLOP/s",
+        "compile s",
+    ]
     text = print_table("World model + actor-critic updates", header, rows)
     save("model", text, rows, header)
 

@@ -204,7 +204,8 @@ def imagine_with_actor(nets: Nets, params, start: Belief, key):
         nb = nets.wm.apply(params["wm"], b, a, k_s, method=WorldModel.img_step)
         return nb, (features(nb), a, ent)
 
-    _, (feats, actions, ents) = jax.lax.scan(step, start, jax.random.split(key, c.horizon))
+    unroll = nets.wm_cfg.unroll
+    _, (feats, actions, ents) = jax.lax.scan(step, start, jax.random.split(key, c.horizon), unroll=unroll)
     feats = jnp.concatenate([features(start)[None], feats], 0)
     return feats, actions, ents
 

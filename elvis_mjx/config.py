@@ -72,6 +72,11 @@ class Config:
     num_bins: int = _f(101, "two-hot bins for reward and value")
     bin_limit: float = _f(10.0, "two-hot bins span [-limit, limit] in symlog space")
     dtype: str = _f("float32", "compute dtype: float32 | bfloat16 (params stay float32)")
+    scan_unroll: int = _f(
+        1,
+        "time steps per loop iteration in the world model's scans (filtering, imagination, the actor's "
+        "proposals): the same numbers with fewer, larger loop bodies (a GPU latency lever)",
+    )
     wm_lr: float = _f(1e-4, "world model learning rate")
     wm_clip: float = _f(10.0, "global-norm gradient clip of the world model")
     ac_clip: float = _f(10.0, "global-norm gradient clip of the actor and of the critics (each its own)")
@@ -177,6 +182,7 @@ class Config:
             "tdmpc2_samples",
             "head_hidden",
             "num_bins",
+            "scan_unroll",
         ):
             if getattr(self, name) < 1:
                 errors.append(f"{name} must be >= 1, got {getattr(self, name)}")

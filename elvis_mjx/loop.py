@@ -66,6 +66,7 @@ def model_configs(cfg: Config, action_size: int, episode_length: int):
         bin_limit=cfg.bin_limit,
         dyn_scale=cfg.kl_dyn_scale,
         dtype=cfg.dtype,
+        unroll=cfg.scan_unroll,
     )
     dreamer = cfg.agent == "dreamerv3"
     ac = AC.ActorCriticConfig(

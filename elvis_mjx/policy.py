@@ -72,7 +72,7 @@ def actor_prior(nets: AC.Nets, params, belief: Belief, horizon: int, key, num: i
             a = AC.sample_action(mean, std, kk)[0] if sample else mean
             return nets.wm.apply(params["wm"], bb, a, kk, True, method=WorldModel.img_step), a
 
-        _, acts = jax.lax.scan(step, b, jax.random.split(k, horizon))
+        _, acts = jax.lax.scan(step, b, jax.random.split(k, horizon), unroll=nets.wm_cfg.unroll)
         return acts
 
     k_mean, k_samp = jax.random.split(key)

@@ -38,6 +38,7 @@ class WorldModelConfig:
     dyn_scale: float = 1.0  # KL(sg(post) || prior) (reference 1.0; DreamerV3 0.5)
     rep_scale: float = 0.1  # KL(post || sg(prior))
     dtype: str = "float32"  # compute dtype: "float32" or "bfloat16" (params stay float32)
+    unroll: int = 1  # steps per iteration of the time scans (observe, imagine): same numbers, fewer loop trips
 
     @property
     def feat_size(self) -> int:
@@ -172,7 +173,7 @@ def observe(model: WorldModel, params, embeds, actions, is_first, belief0: Belie
         return post, (post, prior)
 
     keys = jax.random.split(key, embeds.shape[0])
-    _, (posts, priors) = jax.lax.scan(step, belief0, (embeds, actions, is_first, keys))
+    _, (posts, priors) = jax.lax.scan(step, belief0, (embeds, actions, is_first, keys), unroll=cfg.unroll)
     return posts, priors
 
 
@@ -185,7 +186,7 @@ def imagine_actions(model: WorldModel, params, belief0: Belief, actions, key, mo
         return nb, nb
 
     keys = jax.random.split(key, actions.shape[0])
-    _, traj = jax.lax.scan(step, belief0, (actions, keys))
+    _, traj = jax.lax.scan(step, belief0, (actions, keys), unroll=model.cfg.unroll)
     return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b], 0), belief0, traj)
 
 

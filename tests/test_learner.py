@@ -166,3 +166,20 @@ def test_planner_uncertainty_bonus_adds_the_depth_weighted_gate_signal():
     expect = 0.5 * np.sum(0.9 ** np.arange(6)[:, None] * norm[:6], 0)
     np.testing.assert_allclose(np.asarray(bonus - plain), expect, rtol=1e-4, atol=1e-5)
     assert np.ptp(expect) > 0
+
+
+def test_scan_unroll_changes_no_number():
+    """--scan-unroll only changes the loop structure: the same update, the same metrics."""
+    from elvis_mjx.agent import OptimConfig, make_agent
+
+    outs = []
+    for unroll in (1, 3):
+        agent = make_agent(dataclasses.replace(TINY, unroll=unroll), TINY_AC, OptimConfig())
+        st = agent.init(jax.random.PRNGKey(0))
+        st, metrics, _ = jax.jit(agent.update)(st, _batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))
+        outs.append((st, metrics))
+    (s1, m1), (s3, m3) = outs
+    for k in m1:
+        np.testing.assert_allclose(float(m1[k]), float(m3[k]), rtol=1e-4, atol=1e-5, err_msg=k)
+    for a, b in zip(jax.tree.leaves(s1.params), jax.tree.leaves(s3.params), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
