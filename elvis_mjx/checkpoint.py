@@ -1,16 +1,64 @@
-"""Checkpoints of the whole TrainCarry through orbax (atomic writes, last N kept).
+"""Checkpoints of the whole TrainCarry through orbax (atomic writes, last N kept), each proved by a
+manifest of its files' SHA-256 digests.
 
-orbax writes each step into a temporary folder and renames it when complete, so a kill -9 at any
-moment leaves the previous complete checkpoint as the latest loadable one. With
-`include_replay=False` the replay buffer is left out (smaller files; a resumed run then refills it).
+orbax writes each step into a temporary folder and renames it when complete; the manifest
+(`MANIFEST` in the step's folder) is written after that, atomically. A restore verifies it first: a
+checkpoint whose files are missing, changed, or that has no manifest (killed between the rename and
+the manifest) is never trained from. The newest checkpoint that verifies is restored instead, with
+one line saying so; none verifying is a CheckpointError. With `include_replay=False` the replay
+buffer is left out (smaller files; a resumed run then refills it).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 import pathlib
+import sys
 
 import jax
 import orbax.checkpoint as ocp
+
+MANIFEST = "MANIFEST"
+
+
+def _digests(folder: pathlib.Path) -> dict[str, str]:
+    out = {}
+    for f in sorted(folder.rglob("*")):
+        if f.is_file() and f.name != MANIFEST:
+            h = hashlib.sha256()
+            with f.open("rb") as fh:
+                for block in iter(lambda: fh.read(1 << 20), b""):
+                    h.update(block)
+            out[str(f.relative_to(folder))] = h.hexdigest()
+    return out
+
+
+def write_manifest(folder: pathlib.Path) -> None:
+    """Digests of every file under folder, written atomically (temp file, then rename)."""
+    tmp = folder / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps(_digests(folder), indent=0, sort_keys=True))
+    os.replace(tmp, folder / MANIFEST)
+
+
+def verify(folder: pathlib.Path) -> str | None:
+    """None if folder's files match its manifest, else what is wrong (one line)."""
+    path = folder / MANIFEST
+    if not path.exists():
+        return "no manifest (the write did not finish)"
+    try:
+        expected = json.loads(path.read_text())
+    except ValueError:
+        return "unreadable manifest"
+    actual = _digests(folder)
+    for name, digest in expected.items():
+        if name not in actual:
+            return f"{name} is missing"
+        if actual[name] != digest:
+            return f"{name} does not match its digest"
+    extra = sorted(set(actual) - set(expected) - {MANIFEST + ".tmp"})
+    return f"{extra[0]} is not in the manifest" if extra else None
 
 
 class CheckpointError(RuntimeError):
@@ -36,15 +84,38 @@ class Checkpointer:
     def save(self, step: int, carry) -> None:
         self.manager.save(int(step), args=ocp.args.StandardSave(self._flat(carry)))
         self.manager.wait_until_finished()
+        write_manifest(self.directory / str(int(step)))
 
     def latest_step(self) -> int | None:
         return self.manager.latest_step()
 
-    def restore(self, like):
-        """Restores the latest checkpoint into the structure (and shardings) of `like`."""
-        step = self.manager.latest_step()
-        if step is None:
+    def verified_step(self, log=None) -> int:
+        """The newest step whose files match its manifest; each one skipped is said in a line."""
+        log = log or (lambda msg: print(msg, file=sys.stderr))
+        steps = sorted(self.manager.all_steps(), reverse=True)
+        if not steps:
             raise CheckpointError(f"no checkpoint in {self.directory}")
+        found = None
+        for step in steps:
+            problem = verify(self.directory / str(step))
+            if problem is None:
+                found = step
+                break
+            # Moved aside (kept for inspection): never trained from, never in the way of a new save.
+            aside = self.directory / f"{step}.unverified"
+            n = 1
+            while aside.exists():
+                aside, n = self.directory / f"{step}.unverified{n}", n + 1
+            (self.directory / str(step)).rename(aside)
+            log(f"warning: checkpoint {self.directory}/{step} fails verification ({problem}); moved to {aside.name}")
+        self.manager.reload()
+        if found is None:
+            raise CheckpointError(f"no checkpoint in {self.directory} passes verification")
+        return found
+
+    def restore(self, like, log=None):
+        """Restores the newest verified checkpoint into the structure (and shardings) of `like`."""
+        step = self.verified_step(log)
         target = self._flat(like)
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
         try:

@@ -183,3 +183,40 @@ def test_scan_unroll_changes_no_number():
         np.testing.assert_allclose(float(m1[k]), float(m3[k]), rtol=1e-4, atol=1e-5, err_msg=k)
     for a, b in zip(jax.tree.leaves(s1.params), jax.tree.leaves(s3.params), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
+
+
+def test_checkpoints_prove_their_integrity(tmp_path, capsys):
+    """Garbled bytes (same size) in the newest checkpoint: restore falls back to the previous one
+    and says so; the bad one is moved aside and a new save at its step works; none verifying is a
+    CheckpointError. A checkpoint whose manifest never got written counts as bad."""
+    import pytest
+    from flax import struct
+
+    from elvis_mjx.checkpoint import MANIFEST, Checkpointer, CheckpointError
+
+    @struct.dataclass
+    class Carry:
+        w: jax.Array
+        replay: jax.Array
+
+    ck = Checkpointer(tmp_path / "ck", keep=3)
+    for step in (1, 2):
+        ck.save(step, Carry(jnp.full((64,), float(step)), jnp.arange(8.0)))
+    like = Carry(jnp.zeros((64,)), jnp.zeros((8,)))
+    biggest = max(
+        (p for p in (tmp_path / "ck" / "2").rglob("*") if p.is_file() and p.name != MANIFEST),
+        key=lambda p: p.stat().st_size,
+    )
+    data = bytearray(biggest.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    biggest.write_bytes(bytes(data))
+    step, carry = ck.restore(like)
+    assert step == 1 and float(carry.w[0]) == 1.0
+    assert "fails verification" in capsys.readouterr().err
+    assert (tmp_path / "ck" / "2.unverified").exists() and not (tmp_path / "ck" / "2").exists()
+    ck.save(2, Carry(jnp.full((64,), 5.0), jnp.arange(8.0)))  # the step is free again
+    assert ck.restore(like)[0] == 2
+    for step in (1, 2):
+        (tmp_path / "ck" / str(step) / MANIFEST).unlink()
+    with pytest.raises(CheckpointError, match="passes verification"):
+        Checkpointer(tmp_path / "ck", keep=3).restore(like)

@@ -168,15 +168,25 @@ def test_bad_resume_exits_2_and_touches_nothing(full_run, cache_env, tmp_path):
     r = _cli([f"--logdir={tmp_path / 'empty'}", "--resume"], cache_env, timeout=120)
     assert r.returncode == 2 and "no run" in r.stderr, r.stderr
     assert _digest(run) == before
-    # A corrupt checkpoint: truncate every array file of the latest one.
-    latest = run / "checkpoints" / "200"
-    for p in latest.rglob("*"):
-        if p.is_file() and p.stat().st_size > 64 and "metadata" not in p.name:
-            p.write_bytes(p.read_bytes()[:32])
-    before = _digest(run)
+
+    # A corrupt latest checkpoint (its array files truncated): the resume falls back to the newest
+    # one that verifies, says so in one line, and moves the bad one aside.
+    def truncate(folder):
+        for p in folder.rglob("*"):
+            if p.is_file() and p.stat().st_size > 64 and "metadata" not in p.name and p.name != "MANIFEST":
+                p.write_bytes(p.read_bytes()[:32])
+
+    truncate(run / "checkpoints" / "200")
     r = _cli([f"--logdir={run}", "--resume", "--steps=300"], cache_env)
-    assert r.returncode == 2 and "corrupt" in r.stderr, r.stderr[-2000:]
-    assert _digest(run) == before
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "checkpoints/200 fails verification" in r.stderr and "resumed from checkpoint at 100" in r.stdout
+    assert (run / "checkpoints" / "200.unverified").exists()
+    # No checkpoint verifies: exit 2 before any training, nothing written.
+    for d in (run / "checkpoints").iterdir():
+        if d.name.isdigit():
+            truncate(d)
+    r = _cli([f"--logdir={run}", "--resume", "--steps=400"], cache_env)
+    assert r.returncode == 2 and "passes verification" in r.stderr.strip().splitlines()[-1], r.stderr[-2000:]
 
 
 def test_two_forced_cpu_devices(cache_env, tmp_path):
