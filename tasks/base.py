@@ -182,7 +182,16 @@ class Task:
         # The energy flag only feeds data.energy, which no DMC reward reads; MJX lacks it.
         spec.option.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_ENERGY)
         self._edit_spec(spec)
-        return spec.compile()
+        # MuJoCo deprecates the compiler's settotalmass (cheetah's XML has it: a warning and a
+        # MUJOCO_LOG.TXT in the user's folder); the same masses set on the compiled model instead.
+        total = spec.compiler.settotalmass
+        if total > 0:
+            spec.compiler.settotalmass = -1
+        model = spec.compile()
+        if total > 0:
+            mujoco.mj_setTotalmass(model, total)
+            mujoco.mj_setConst(model, mujoco.MjData(model))
+        return model
 
     def id(self, objtype: str, name: str) -> int:
         return _id(self.mj_model, objtype, name)

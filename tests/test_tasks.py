@@ -158,3 +158,17 @@ def test_nonfinite_state_is_reset_and_counted():
     state = step(state, jnp.zeros((2, 1)))
     np.testing.assert_array_equal(np.asarray(state.first), [True, False])
     np.testing.assert_array_equal(np.asarray(state.metrics["nonfinite"]), [1.0, 0.0])
+
+
+def test_building_cheetah_warns_nothing_and_writes_no_log(tmp_path, monkeypatch):
+    """dm_control's cheetah sets its total mass through a deprecated compiler attribute; the task
+    applies it to the compiled model instead (same masses: the parity tests above), so building it
+    warns nothing and leaves no MUJOCO_LOG.TXT in the working folder."""
+    import warnings
+
+    monkeypatch.chdir(tmp_path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        task = tasks.make("cheetah_run")
+    assert abs(float(task.mj_model.body_mass.sum()) - 14.0) < 1e-9
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
