@@ -172,10 +172,9 @@ def imagined_return(nets: Nets, params, feats, lam_scales: R.LambdaScales):
     last = lambda x: jnp.moveaxis(x, 0, -1)
     values_ens_l = jnp.moveaxis(values_ens, 1, -1)
     if c.lambda_mode == "ucb":
-        if not 0.0 <= c.lambda_min <= c.lambda_max <= 1.0:
-            raise ValueError(f"need 0 <= lambda_min <= lambda_max <= 1, got {c.lambda_min}, {c.lambda_max}")
-        norm = R.gate_norm(values_ens_l, c.ucb_beta, lam_scales)
-        lambdas = R.lambda_map(norm, c.lambda_min, c.lambda_max, c.lambda_schedule)
+        lambdas, norm = R.ucb_lambdas(
+            values_ens_l, c.ucb_beta, c.lambda_min, c.lambda_max, lam_scales, c.lambda_schedule
+        )
     else:
         norm = jnp.zeros_like(values_ens_l[0])
         lambdas = R.fixed_lambdas(values_ens_l[0], c.lambda_fixed)

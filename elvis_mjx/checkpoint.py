@@ -95,7 +95,7 @@ class Checkpointer:
         steps = sorted(self.manager.all_steps(), reverse=True)
         if not steps:
             raise CheckpointError(f"no checkpoint in {self.directory}")
-        found = None
+        found, moved = None, False
         for step in steps:
             problem = verify(self.directory / str(step))
             if problem is None:
@@ -107,8 +107,10 @@ class Checkpointer:
             while aside.exists():
                 aside, n = self.directory / f"{step}.unverified{n}", n + 1
             (self.directory / str(step)).rename(aside)
+            moved = True
             log(f"warning: checkpoint {self.directory}/{step} fails verification ({problem}); moved to {aside.name}")
-        self.manager.reload()
+        if moved:  # the manager's list of steps still names the moved ones
+            self.manager.reload()
         if found is None:
             raise CheckpointError(f"no checkpoint in {self.directory} passes verification")
         return found

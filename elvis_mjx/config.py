@@ -213,11 +213,8 @@ class Config:
         return round(self.seed_steps * self.updates_per_train / (self.train_every * self.num_envs))
 
     def effective_discount(self, episode_length: int) -> float:
-        """`discount`, or when 0 the reference's heuristic from the episode length T (agent steps)."""
-        if self.discount:
-            return self.discount
-        frac = episode_length / 5
-        return float(min(max((frac - 1) / frac, 0.95), 0.995))
+        """`discount`, or when 0 the reference's heuristic from the episode length (`episode_discount`)."""
+        return self.discount or episode_discount(episode_length)
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
@@ -230,6 +227,13 @@ class Config:
 
     def replace(self, **kw) -> Config:
         return dataclasses.replace(self, **kw)
+
+
+def episode_discount(episode_length: int) -> float:
+    """γ from the episode length T in agent steps, as ELVIS's reference and TD-MPC2 derive it:
+    clip(1 - 5/T, 0.95, 0.995) (0.99 for 500 steps)."""
+    frac = episode_length / 5
+    return float(min(max((frac - 1) / frac, 0.95), 0.995))
 
 
 # Fields that may differ between a run and its resumption.

@@ -33,7 +33,7 @@ from elvis_mjx import planner as P
 from elvis_mjx import replay as RB
 from elvis_mjx import tdmpc2 as TD
 from elvis_mjx.agent import AgentState, OptimConfig, make_agent
-from elvis_mjx.config import Config
+from elvis_mjx.config import Config, episode_discount
 from elvis_mjx.policy import ActState, act, init_act_state
 from elvis_mjx.rssm import WorldModel, WorldModelConfig, features, imagine_actions
 from tasks.base import EnvState
@@ -110,7 +110,6 @@ def tdmpc2_config(cfg: Config, action_size: int, episode_length: int) -> TD.TDMP
     `tdmpc2_samples` (elites 1/8 and policy trajectories 3/64 of them, its published ratios); the
     discount is its episode-length heuristic."""
     n = cfg.tdmpc2_samples
-    denom = episode_length / 5
     return TD.TDMPC2Config(
         action_size=action_size,
         hidden=cfg.hidden,
@@ -120,7 +119,7 @@ def tdmpc2_config(cfg: Config, action_size: int, episode_length: int) -> TD.TDMP
         num_samples=n,
         num_elites=max(1, n // 8),
         num_pi_trajs=max(1, round(n * 3 / 64)),
-        discount=float(min(max((denom - 1) / denom, 0.95), 0.995)),
+        discount=episode_discount(episode_length),
     )
 
 
@@ -278,16 +277,16 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
 
     def update_phase(agent_state, replay, key, n=None, fn=None):
         """`n` updates in a scan (default updates_per_train); returns (state, replay, last metrics)."""
+        n = cfg.updates_per_train if n is None else n
+        if n == 0:  # traced (lax.cond traces both branches) but never run
+            return agent_state, replay, _zero_metrics()
 
         def one(carry, k):
-            st, rb, _ = carry
-            return update_once(st, rb, k, fn), None
+            st, rb, m = update_once(*carry, k, fn)
+            return (st, rb), m
 
-        n = cfg.updates_per_train if n is None else n
-        (agent_state, replay, metrics), _ = jax.lax.scan(
-            one, (agent_state, replay, _zero_metrics(fn)), jax.random.split(key, n)
-        )
-        return agent_state, replay, metrics
+        (agent_state, replay), metrics = jax.lax.scan(one, (agent_state, replay), jax.random.split(key, n))
+        return agent_state, replay, jax.tree.map(lambda x: x[-1], metrics)
 
     def pretrain_phase(agent_state, replay, key):
         """The reference's seed pretraining: n_pretrain updates (agent.pretrain) on the seed data."""
@@ -296,8 +295,8 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
 
     metric_shapes = {}
 
-    def _zero_metrics(fn=None):
-        return {k: jnp.float32(0.0) for k in metric_shapes["pretrain" if fn is agent.pretrain else "names"]}
+    def _zero_metrics():
+        return {k: jnp.float32(0.0) for k in metric_shapes["names"]}
 
     def loop_step(carry: TrainCarry, _):
         key, k_act, k_upd, k_pre = jax.random.split(carry.key, 4)
@@ -369,14 +368,13 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         return new, out
 
     # Discover the metric names once (abstractly, no compute).
-    def _probe(fn):
+    def _probe():
         st = agent.init(jax.random.PRNGKey(0))
         rb = RB.create(cfg.num_envs * (seq_len + 1), cfg.num_envs, obs_shape, task.action_size, latent)
         batch = RB.sample(rb, jax.random.PRNGKey(0), batch_size, seq_len)
-        return fn(st, batch, jax.random.PRNGKey(1))[1]
+        return agent.update(st, batch, jax.random.PRNGKey(1))[1]
 
-    metric_shapes["names"] = sorted(jax.eval_shape(lambda: _probe(agent.update)).keys())
-    metric_shapes["pretrain"] = sorted(jax.eval_shape(lambda: _probe(agent.pretrain)).keys())
+    metric_shapes["names"] = sorted(jax.eval_shape(_probe).keys())
 
     def chunk(carry: TrainCarry):
         carry, outs = jax.lax.scan(loop_step, carry, None, length=cfg.chunk_steps)

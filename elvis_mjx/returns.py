@@ -162,15 +162,17 @@ def ucb_lambdas(
     lam_max: float,
     scales: LambdaScales,
     schedule: str = "sigmoid",
-) -> jax.Array:
-    """λ_t [...] in [lam_min, lam_max] from an ensemble of values [E, ...] (reference code).
+) -> tuple[jax.Array, jax.Array]:
+    """(λ_t [...] in [lam_min, lam_max], the gate norm [...]) from an ensemble of values [E, ...]
+    (reference code).
 
     The map of `gate_norm`: with flat critics (early training) x sits near the scale's offset and
     λ_t near λ_max: look far ahead until the critics have something to say.
     """
     if not 0.0 <= lam_min <= lam_max <= 1.0:
         raise ValueError(f"need 0 <= lam_min <= lam_max <= 1, got {lam_min}, {lam_max}")
-    return lambda_map(gate_norm(values_ens, beta, scales), lam_min, lam_max, schedule)
+    norm = gate_norm(values_ens, beta, scales)
+    return lambda_map(norm, lam_min, lam_max, schedule), norm
 
 
 def fixed_lambdas(like, lam: float) -> jax.Array:

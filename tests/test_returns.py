@@ -94,7 +94,7 @@ def test_lambdas_match_the_reference_formula_over_updates(use_ucb):
     table = np.concatenate(
         [30.0 + 0.01 * rng.normal(size=(5, 64)), 30.0 + 5.0 * rng.normal(size=(5, 64)), rng.normal(size=(5, 64))], 1
     )
-    lam = np.asarray(ucb_lambdas(jnp.asarray(table, jnp.float32), 0.1, 0.1, 0.95, scales, "sigmoid"))
+    lam = np.asarray(ucb_lambdas(jnp.asarray(table, jnp.float32), 0.1, 0.1, 0.95, scales, "sigmoid")[0])
     np.testing.assert_allclose(lam, ref_lambdas(table, ref, use_ucb), atol=2e-4)
     assert lam.min() >= 0.1 - 1e-6 and lam.max() <= 0.95 + 1e-6
 
@@ -109,7 +109,7 @@ def test_flat_critics_keep_lambda_near_its_maximum():
     for _ in range(1000):
         scales = update_lambda_scales(scales, flat(), 0.1, 0.01)
     for on in (False, True):
-        lam = np.asarray(ucb_lambdas(flat(), 0.1, 0.1, 0.95, scales.replace(ucb_on=jnp.bool_(on)), "sigmoid"))
+        lam = np.asarray(ucb_lambdas(flat(), 0.1, 0.1, 0.95, scales.replace(ucb_on=jnp.bool_(on)), "sigmoid")[0])
         assert lam.min() > 0.92 and abs(lam.mean() - 0.94) < 0.01, (on, lam.min(), lam.mean())
 
 
@@ -119,7 +119,7 @@ def test_lambda_falls_with_ucb_and_linear_is_the_papers_map():
     values = jnp.stack([mu - 1.0, mu, mu + 1.0])  # σ = sqrt(2/3) everywhere
     ucb = np.asarray(mu + 0.1 * np.sqrt(2 / 3))
     for schedule in ("sigmoid", "linear"):
-        lam = np.asarray(ucb_lambdas(values, 0.1, 0.1, 0.95, scales, schedule))
+        lam = np.asarray(ucb_lambdas(values, 0.1, 0.1, 0.95, scales, schedule)[0])
         assert np.all(np.diff(lam) <= 1e-7), schedule
         assert lam.min() >= 0.1 - 1e-6 and lam.max() <= 0.95 + 1e-6
     norm = np.clip(ucb / 10.0, 0, 1)
