@@ -37,12 +37,13 @@ def _bool(text: str) -> bool:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from elvis_mjx.config import PRESETS, Config
+    from elvis_mjx.config import PRESETS, SECTIONS, Config, make_config
 
     p = argparse.ArgumentParser(
         description="Train ELVIS (GMM-MPPI + UCB-gated lambda returns on an RSSM) on MJX tasks from pixels.",
-        epilog="Defaults shown are the dataclass defaults; a preset replaces some of them "
-        "(see elvis_mjx/config.py PRESETS), and a flag given here replaces both.",
+        epilog="Each flag shows the dataclass default (what --preset paper keeps) and, where they differ, "
+        "the value of the tiny and default presets (elvis_mjx/config.py PRESETS; --agent dreamerv3 brings "
+        "its own block, AGENT_PRESETS). A flag given here wins over both.",
     )
     p.add_argument(
         "--preset",
@@ -52,26 +53,46 @@ def build_parser() -> argparse.ArgumentParser:
         "without it: tiny when JAX sees no accelerator, else default",
     )
     defaults = Config()
+    presets = {name: make_config(name) for name in ("tiny", "default")}
+    titles = dict((first, title) for title, first in SECTIONS)
+    group = p
     for f in dataclasses.fields(Config):
+        if f.name in titles:
+            group = p.add_argument_group(titles[f.name])
         flag = "--" + f.name.replace("_", "-")
         kind = f.type if isinstance(f.type, type) else {"int": int, "float": float, "str": str, "bool": bool}[f.type]
-        help_text = f.metadata.get("help", "")
+        value = getattr(defaults, f.name)
+        shown = f"default {value!r}" if value != "" else "default: none"
+        differ = [f"--preset {n}: {getattr(c, f.name)!r}" for n, c in presets.items() if getattr(c, f.name) != value]
+        help_text = f"{f.metadata.get('help', '')} ({'; '.join([shown, *differ])})"
+        help_text = help_text.replace("%", "%%")
         if kind is bool:
-            p.add_argument(
-                flag,
-                type=_bool,
-                nargs="?",
-                const=True,
-                default=None,
-                help=f"{help_text} (default {getattr(defaults, f.name)})",
-            )
+            group.add_argument(flag, type=_bool, nargs="?", const=True, default=None, help=help_text)
         else:
-            p.add_argument(flag, type=kind, default=None, help=f"{help_text} (default {getattr(defaults, f.name)})")
+            group.add_argument(flag, type=kind, default=None, help=help_text)
     return p
 
 
 class BadInput(Exception):
     pass
+
+
+def default_logdir(task: str, agent: str, preset: str) -> pathlib.Path:
+    """runs/TASK-AGENT-PRESET-YYYYmmdd-HHMMSS, a new folder per run (-2, -3.. within one second)."""
+    base = pathlib.Path("runs") / f"{task}-{agent}-{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+    path, n = base, 2
+    while path.exists():
+        path, n = base.with_name(f"{base.name}-{n}"), n + 1
+    return path
+
+
+def earlier_outputs(logdir: pathlib.Path) -> list[str]:
+    """The files of an earlier run in logdir (a fresh run must not mix its rows into them)."""
+    names = [n for n in ("config.json", "metrics.jsonl") if (logdir / n).exists()]
+    ckpts = logdir / "checkpoints"
+    if ckpts.is_dir() and any(ckpts.iterdir()):
+        names.append("checkpoints/")
+    return names
 
 
 def resolve_config(args: argparse.Namespace):
@@ -82,10 +103,11 @@ def resolve_config(args: argparse.Namespace):
 
     overrides = {k: v for k, v in vars(args).items() if k != "preset" and v is not None}
     preset = args.preset or ("default" if any(d.platform != "cpu" for d in jax.devices()) else "tiny")
-    logdir = pathlib.Path(overrides.get("logdir") or (Config().logdir if preset != "tiny" else "runs/tiny"))
-    overrides["logdir"] = str(logdir)
-    saved = logdir / "config.json"
     if overrides.get("resume"):
+        if not overrides.get("logdir"):
+            raise BadInput("--resume needs --logdir RUN_DIR (the run to continue)")
+        logdir = pathlib.Path(overrides["logdir"])
+        saved = logdir / "config.json"
         if not saved.exists():
             raise BadInput(f"--resume: no run in {logdir} (config.json missing)")
         try:
@@ -100,18 +122,28 @@ def resolve_config(args: argparse.Namespace):
             detail = ", ".join(f"{k}: run has {a!r}, got {b!r}" for k, (a, b) in clash.items())
             raise BadInput(f"--resume: config does not match the run in {logdir} ({detail})")
         cfg = old.replace(**{k: v for k, v in overrides.items() if k in RESUMABLE_FIELDS})
+        if cfg.task not in tasks.names():
+            raise BadInput(f"--resume: the run's task {cfg.task!r} is not one of: {', '.join(tasks.names())}")
         print(f"resuming the run in {logdir}")
     else:
         try:
             cfg = make_config(preset, **overrides)
         except ValueError as err:
             raise BadInput(str(err)) from err
+        if cfg.task not in tasks.names():
+            raise BadInput(f"unknown task {cfg.task!r}; valid tasks: {', '.join(tasks.names())}")
+        logdir = pathlib.Path(cfg.logdir) if cfg.logdir else default_logdir(cfg.task, cfg.agent, preset)
+        cfg = cfg.replace(logdir=str(logdir))
         why = "given" if args.preset else ("an accelerator is visible" if preset == "default" else "no accelerator")
-        print(f"preset {preset} ({why}), agent {cfg.agent}")
-        if (logdir / "checkpoints").exists() and any((logdir / "checkpoints").iterdir()):
-            raise BadInput(f"{logdir} already holds a run; pass --resume or choose another --logdir")
-    if cfg.task not in tasks.names():
-        raise BadInput(f"unknown task {cfg.task!r}; valid tasks: {', '.join(tasks.names())}")
+        print(f"preset {preset} ({why}), agent {cfg.agent}, logdir {logdir}")
+        found = earlier_outputs(logdir)
+        if found:
+            hint = (
+                f"continue it with --resume --logdir {logdir}"
+                if "checkpoints/" in found
+                else "it has no checkpoint to resume; remove it"
+            )
+            raise BadInput(f"{logdir} holds an earlier run ({', '.join(found)}); {hint}, or choose another --logdir")
     return cfg
 
 
@@ -133,9 +165,7 @@ def run(cfg, log=print, stop: StopRequest | None = None) -> dict:
     Stops early, with a checkpoint, after `cfg.time_limit` seconds or once `stop.signal` is set.
     """
     import jax
-    import numpy as np
 
-    from elvis_mjx import outputs
     from elvis_mjx.checkpoint import Checkpointer
     from elvis_mjx.loop import make_trainer
     from tasks.assets import AssetError
@@ -153,26 +183,61 @@ def run(cfg, log=print, stop: StopRequest | None = None) -> dict:
         f"updates {'after each chunk (host)' if trainer.host_updates else 'inside the chunk scan'}"
     )
     ckpt = Checkpointer(logdir / "checkpoints", cfg.keep_checkpoints, cfg.checkpoint_replay)
+    try:
+        return _train(cfg, trainer, ckpt, log, stop)
+    finally:
+        ckpt.close()  # also on a failed restore: orbax's threads end here, not in interpreter teardown
+
+
+def _train(cfg, trainer, ckpt, log, stop) -> dict:
+    import jax
+    import numpy as np
+
+    from elvis_mjx import outputs
+
+    logdir = pathlib.Path(cfg.logdir)
     t0 = time.time()
     carry = trainer.shard(jax.jit(trainer.init)(jax.random.PRNGKey(cfg.seed)))
+    last_eval = float("nan")
+    purge = None
     if cfg.resume:
         step, carry = ckpt.restore(carry)
         log(f"resumed from checkpoint at {step} agent steps")
+        # Rows past the checkpoint describe training that is about to be redone: cut them, so the
+        # files hold each step once (TensorBoard drops them from its older event files by purge_step).
+        rows, dropped = outputs.cut_metrics(logdir / "metrics.jsonl", step)
+        if dropped:
+            log(f"metrics.jsonl cut back to step {step} ({dropped} rows after the checkpoint removed)")
+        evals = [r["eval/return_mean"] for r in rows if "eval/return_mean" in r]
+        last_eval = evals[-1] if evals else last_eval
+        purge = step + 1
+    env_steps = int(carry.env_steps)
+    result = lambda stopped: {  # noqa: E731
+        "logdir": str(logdir),
+        "agent_steps": env_steps,
+        "last_eval_return": None if np.isnan(last_eval) else last_eval,  # JSON has no NaN
+        "wall_seconds": time.time() - t0,
+        "first_chunk_seconds": compile_s,
+        "updates": int(carry.agent.updates),
+        "updates_skipped": int(carry.agent.skipped),
+        "stopped": stopped,
+    }
+    compile_s = None
+    if cfg.resume and env_steps >= cfg.steps:
+        log(f"the run in {logdir} is finished ({env_steps} of --steps {cfg.steps}); a larger --steps goes on")
+        return result(None)
     logdir.mkdir(parents=True, exist_ok=True)
-    (logdir / "config.json").write_text(cfg.to_json())
-    logger = outputs.MetricsLogger(logdir, cfg.tensorboard)
+    (logdir / "config.json").write_text(cfg.replace(resume=False).to_json())  # what the run is
+    logger = outputs.MetricsLogger(logdir, cfg.tensorboard, purge_step=purge)
     evaluate = jax.jit(trainer.evaluate)
     steps_per_chunk = cfg.chunk_steps * cfg.num_envs
-    env_steps = int(carry.env_steps)
     next_eval = (env_steps // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else None
     next_ckpt = (env_steps // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-    last_eval = float("nan")
     bar = None
     if cfg.progress:
         from tqdm import tqdm
 
         bar = tqdm(total=cfg.steps, initial=env_steps, unit="step", dynamic_ncols=True, file=sys.stdout)
-    compile_s = None
     stopped = None
 
     def do_eval(step):
@@ -242,18 +307,7 @@ def run(cfg, log=print, stop: StopRequest | None = None) -> dict:
     if bar is not None:
         bar.close()
     logger.close()
-    ckpt.close()
-    summary = {
-        "logdir": str(logdir),
-        "agent_steps": env_steps,
-        "last_eval_return": None if np.isnan(last_eval) else last_eval,  # JSON has no NaN
-        "wall_seconds": time.time() - t0,
-        "first_chunk_seconds": compile_s,
-        "updates": int(carry.agent.updates),
-        "updates_skipped": int(carry.agent.skipped),
-        "stopped": stopped,
-    }
-    return summary
+    return result(stopped)
 
 
 def main(argv: list[str] | None = None) -> int:

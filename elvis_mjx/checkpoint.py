@@ -11,8 +11,10 @@ buffer is left out (smaller files; a resumed run then refills it).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import logging
 import os
 import pathlib
 import sys
@@ -65,14 +67,29 @@ class CheckpointError(RuntimeError):
     pass
 
 
+@contextlib.contextmanager
+def _orbax_quiet():
+    """orbax logs (through absl) every damaged metadata file it reads while listing steps; the
+    manifest check reports each bad checkpoint in one line of its own, so those logs are noise."""
+    logger = logging.getLogger("absl")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
 class Checkpointer:
     def __init__(self, directory: str | pathlib.Path, keep: int = 3, include_replay: bool = True):
         self.directory = pathlib.Path(directory).absolute()
         self.include_replay = include_replay
-        self.manager = ocp.CheckpointManager(
-            self.directory,
-            options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False),
-        )
+        with _orbax_quiet():
+            self.manager = ocp.CheckpointManager(
+                self.directory,
+                options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False),
+                item_handlers=ocp.StandardCheckpointHandler(),  # so that item_metadata lists a step's arrays
+            )
 
     def _flat(self, carry) -> dict:
         """{path: leaf} without zero-size leaves (orbax cannot store those; the template has them)."""
@@ -110,18 +127,37 @@ class Checkpointer:
             moved = True
             log(f"warning: checkpoint {self.directory}/{step} fails verification ({problem}); moved to {aside.name}")
         if moved:  # the manager's list of steps still names the moved ones
-            self.manager.reload()
+            with _orbax_quiet():
+                self.manager.reload()
         if found is None:
             raise CheckpointError(f"no checkpoint in {self.directory} passes verification")
         return found
 
-    def restore(self, like, log=None):
-        """Restores the newest verified checkpoint into the structure (and shardings) of `like`."""
-        step = self.verified_step(log)
+    def restore(self, like, log=None, step: int | None = None):
+        """Restores the newest verified checkpoint (or the one at `step`, which must verify) into the
+        structure (and shardings) of `like`."""
+        if step is None:
+            step = self.verified_step(log)
+        else:
+            problem = verify(self.directory / str(step))
+            if problem is not None:
+                raise CheckpointError(f"checkpoint {self.directory}/{step} fails verification ({problem})")
         target = self._flat(like)
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
         try:
-            flat = self.manager.restore(step, args=ocp.args.StandardRestore(abstract))
+            on_disk = self.manager.item_metadata(step)
+            if set(getattr(on_disk, "tree", on_disk) or {}) - set(target):
+                # Arrays on disk that `like` leaves out (a replay, for an evaluation) are not read.
+                flat = ocp.PyTreeCheckpointer().restore(
+                    self.directory / str(step) / "default",
+                    args=ocp.args.PyTreeRestore(
+                        item=abstract,
+                        restore_args=ocp.checkpoint_utils.construct_restore_args(target),
+                        partial_restore=True,
+                    ),
+                )
+            else:
+                flat = self.manager.restore(step, args=ocp.args.StandardRestore(abstract))
             for k, v in target.items():
                 if flat[k].shape != v.shape or flat[k].dtype != v.dtype:
                     raise ValueError(

@@ -27,8 +27,12 @@ class Config:
     steps: int = _f(100_000, "total agent steps summed over envs")
     num_envs: int = _f(16, "parallel training envs (sharded over local devices)")
     seed: int = _f(0, "PRNG seed")
-    logdir: str = _f("runs/default", "output folder (config, metrics, checkpoints, videos, rollouts)")
-    resume: bool = _f(False, "continue from the latest checkpoint in logdir")
+    logdir: str = _f(
+        "",
+        "output folder (config, metrics, checkpoints, videos, rollouts); empty = a new one per run, "
+        "runs/TASK-AGENT-PRESET-YYYYmmdd-HHMMSS",
+    )
+    resume: bool = _f(False, "continue the run in --logdir from its newest verified checkpoint")
     chunk_steps: int = _f(500, "loop steps (per env) per jitted training chunk; logging happens between chunks")
     time_limit: float = _f(
         0.0,
@@ -235,6 +239,18 @@ def episode_discount(episode_length: int) -> float:
     frac = episode_length / 5
     return float(min(max((frac - 1) / frac, 0.95), 0.995))
 
+
+# The sections of Config, each named with its first field (the `# --` comments above): --help groups
+# the flags by them.
+SECTIONS: tuple[tuple[str, str], ...] = (
+    ("run", "task"),
+    ("env", "action_repeat"),
+    ("replay and training schedule", "replay_capacity"),
+    ("world model", "deter"),
+    ("actor-critic and the shared return", "imag_horizon"),
+    ("planner", "planner"),
+    ("evaluation and outputs", "eval_every"),
+)
 
 # Fields that may differ between a run and its resumption.
 RESUMABLE_FIELDS = frozenset(

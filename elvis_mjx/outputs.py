@@ -15,13 +15,14 @@ import numpy as np
 
 
 class MetricsLogger:
-    def __init__(self, logdir: pathlib.Path, tensorboard: bool = True):
+    def __init__(self, logdir: pathlib.Path, tensorboard: bool = True, purge_step: int | None = None):
+        """purge_step (a resume): TensorBoard hides the older event files' points at or after it."""
         self.path = logdir / "metrics.jsonl"
         self.writer = None
         if tensorboard:
             from tensorboardX import SummaryWriter
 
-            self.writer = SummaryWriter(str(logdir / "tb"))
+            self.writer = SummaryWriter(str(logdir / "tb"), purge_step=purge_step)
 
     def log(self, step: int, metrics: dict) -> None:
         """One JSON line; a non-finite value is left out of it (JSON has no NaN), so every line
@@ -51,6 +52,22 @@ def read_metrics(path: pathlib.Path) -> list[dict]:
         except json.JSONDecodeError:
             continue
     return rows
+
+
+def cut_metrics(path: pathlib.Path, step: int) -> tuple[list[dict], int]:
+    """Keeps the rows of metrics.jsonl up to `step` (and drops a partial last line), rewriting the
+    file atomically; returns (kept rows, number dropped)."""
+    if not path.exists():
+        return [], 0
+    lines = path.read_text().splitlines()
+    rows = read_metrics(path)
+    kept = [r for r in rows if r.get("step", 0) <= step]
+    if len(kept) == len(lines):
+        return kept, 0
+    tmp = path.with_suffix(".jsonl.tmp")
+    tmp.write_text("".join(json.dumps(r, allow_nan=False) + "\n" for r in kept))
+    tmp.replace(path)
+    return kept, len(lines) - len(kept)
 
 
 def plot_curves(logdir: pathlib.Path, title: str = "") -> pathlib.Path:

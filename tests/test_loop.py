@@ -163,10 +163,15 @@ def test_bad_resume_exits_2_and_touches_nothing(full_run, cache_env, tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1
     # A fresh run into a folder that holds one.
     r = _cli([f"--logdir={run}"], cache_env, timeout=120)
-    assert r.returncode == 2 and "already holds a run" in r.stderr, r.stderr
-    # No run to resume.
+    assert r.returncode == 2 and "holds an earlier run" in r.stderr and "--resume" in r.stderr, r.stderr
+    # No run to resume; a resume that names no run.
     r = _cli([f"--logdir={tmp_path / 'empty'}", "--resume"], cache_env, timeout=120)
     assert r.returncode == 2 and "no run" in r.stderr, r.stderr
+    r = _cli(["--resume"], cache_env, timeout=120)
+    assert r.returncode == 2 and "--resume needs --logdir" in r.stderr, r.stderr
+    # The run is finished: a resume says so, exits 0 and adds nothing (no second final eval).
+    r = _cli([f"--logdir={run}", "--resume"], cache_env)
+    assert r.returncode == 0 and "is finished (200 of --steps 200)" in r.stdout, r.stderr[-2000:]
     assert _digest(run) == before
 
     # A corrupt latest checkpoint (its array files truncated): the resume falls back to the newest
@@ -181,12 +186,40 @@ def test_bad_resume_exits_2_and_touches_nothing(full_run, cache_env, tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     assert "checkpoints/200 fails verification" in r.stderr and "resumed from checkpoint at 100" in r.stdout
     assert (run / "checkpoints" / "200.unverified").exists()
+    # The rows the fallback replays were cut first: each loop step and each eval appears once, in
+    # order (as after a kill -9 between checkpoints), and TensorBoard was told to purge them.
+    assert "metrics.jsonl cut back to step 100" in r.stdout
+    rows = read_metrics(run / "metrics.jsonl")
+    chunks = [row["step"] for row in rows if "train/update_phases" in row]
+    evals = [row["step"] for row in rows if "eval/return_mean" in row]
+    assert chunks == sorted(set(chunks)) and chunks[-1] == 300, chunks
+    assert evals == [200], evals  # --eval-every 200: once, as in an uninterrupted run to 300
     # No checkpoint verifies: exit 2 before any training, nothing written.
     for d in (run / "checkpoints").iterdir():
         if d.name.isdigit():
             truncate(d)
     r = _cli([f"--logdir={run}", "--resume", "--steps=400"], cache_env)
     assert r.returncode == 2 and "passes verification" in r.stderr.strip().splitlines()[-1], r.stderr[-2000:]
+    # One line per checkpoint moved aside, then the error: no traceback, no asyncio teardown noise.
+    assert all(line.startswith(("warning: checkpoint", "error: ")) for line in r.stderr.strip().splitlines()), r.stderr
+
+
+def test_default_logdir_is_new_per_run_and_a_stale_one_is_refused(tmp_path, monkeypatch):
+    """Without --logdir each run gets runs/TASK-AGENT-PRESET-TIME (so the README's commands run one
+    after another); a folder with an earlier run's metrics but no checkpoint (killed before its
+    first) is refused, not appended to."""
+    import train
+
+    monkeypatch.chdir(tmp_path)
+    parser = train.build_parser()
+    first = pathlib.Path(train.resolve_config(parser.parse_args(TINY)).logdir)
+    assert first.parent == pathlib.Path("runs") and first.name.startswith(f"{TASK}-elvis-tiny-")
+    first.mkdir(parents=True)
+    (first / "metrics.jsonl").write_text('{"step": 100}\n')
+    second = pathlib.Path(train.resolve_config(parser.parse_args(TINY)).logdir)
+    assert second != first and not second.exists()
+    with pytest.raises(train.BadInput, match="no checkpoint to resume; remove it"):
+        train.resolve_config(parser.parse_args([*TINY, f"--logdir={first}"]))
 
 
 def test_two_forced_cpu_devices(cache_env, tmp_path):
