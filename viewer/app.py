@@ -6,14 +6,15 @@ Layout of the page:
   scene      the task's geoms posed from the rollout's qpos (sand_spray: the heightmap as a surface
              and the nozzle); per planner mode, a path: the mode's mean action sequence replayed in
              the simulator from the current state (colour per mode, width by score rank, the chosen
-             mode white and thickest); optionally the planner's top samples as thin grey paths.
+             mode thickest, on a white halo); optionally the planner's top samples as thin grey paths.
   Run        status (errors with missing or corrupt files appear here and in the terminal), the
              episode picker (one per eval), reload, and export of the episode as a .viser recording.
   Timeline   step slider, play/pause, playback speed.
-  Planner    one bar per mode (score, normalised over the modes), the chosen mode, the action.
+  Planner    one labelled bar per mode in its path's colour (score, normalised over the modes; the
+             chosen mode starred), the action.
   Images     the 64x64 observation beside the world model's reconstruction; the decoded imagined
              frames of the chosen mode's plan.
-  Curves     eval return and training episode return vs agent steps (uplot), re-read from
+  Curves     eval return and training episode return vs agent steps (two uplot charts), re-read from
              metrics.jsonl every 2 s when it changed: reading the file never blocks train.py.
 The viewer only reads files; a broken file is reported and the server keeps running.
 """
@@ -70,6 +71,7 @@ class Viewer:
         self.step = 0
         self._stop = threading.Event()
         self._metrics_mtime = 0.0
+        self._last_report = None
         self._build_gui()
         self.reload()
         self._threads = [
@@ -95,22 +97,34 @@ class Viewer:
             self.show_modes = gui.add_checkbox("Show modes", initial_value=True)
             self.show_samples = gui.add_checkbox("Show top samples", initial_value=False)
             self.plan_text = gui.add_markdown("")
-            self.bars = [gui.add_progress_bar(0.0, visible=False) for _ in MODE_COLOURS]
+            # One labelled bar per mode, in the mode's path colour.
+            self.bar_labels, self.bars = [], []
+            for c in MODE_COLOURS:
+                self.bar_labels.append(gui.add_markdown("", visible=False))
+                self.bars.append(gui.add_progress_bar(0.0, visible=False, color=c))
         with gui.add_folder("Images"):
             blank = np.zeros((64, 128, 3), np.uint8)
             self.obs_image = gui.add_image(blank, label="observation | reconstruction")
             self.imag_image = gui.add_image(np.zeros((64, 64, 3), np.uint8), label="imagined (chosen mode)")
         with gui.add_folder("Curves"):
-            self.curves = gui.add_uplot(
-                data=(np.zeros(1), np.zeros(1), np.zeros(1)),
-                series=(
-                    {"label": "agent steps"},
-                    {"label": "eval return", "stroke": "red", "width": 2},
-                    {"label": "train episode return", "stroke": "blue", "width": 1},
-                ),
-                title="returns",
-                aspect=1.5,
-            )
+            # One chart per series, each over its own steps: eval and training rows come at different
+            # steps, and a shared x axis would need gaps, which reach uPlot as NaN and blank the chart.
+            self.curves = {
+                key: gui.add_uplot(
+                    data=(np.zeros(2), np.zeros(2)),
+                    series=(
+                        {"label": "agent steps"},
+                        {"label": label, "stroke": colour, "width": 2, "points": {"show": True, "fill": colour}},
+                    ),
+                    scales={"x": {"time": False}},  # agent steps, not a clock
+                    title=label,
+                    aspect=2.0,
+                )
+                for key, label, colour in (
+                    ("eval/return_mean", "eval return", "red"),
+                    ("train/episode_return", "train episode return", "blue"),
+                )
+            }
 
         self.episode.on_update(lambda _: self._load_episode())
         self.reload_button.on_click(lambda _: self.reload())
@@ -120,7 +134,10 @@ class Viewer:
         self.show_samples.on_update(lambda _: self.show_step(self.step))
 
     def _report(self, message: str):
-        print(f"viewer: {message}", flush=True)
+        """An error, in the page and (once per distinct message: polling retries) in the terminal."""
+        if message != self._last_report:
+            print(f"viewer: {message}", flush=True)
+            self._last_report = message
         self.status.content = f"**run** `{self.run_dir}`\n\n**error:** {message}"
 
     # ------------------------------------------------------------------ loading
@@ -142,9 +159,12 @@ class Viewer:
                     return self._report(f"cannot build the scene for {task_name!r}: {err}")
             files = sorted((self.run_dir / "rollouts").glob("eval_*.npz"))
             names = tuple(p.stem for p in files) or ("(none)",)
+            # Stay on the episode picked, unless it was the newest (or none): then follow the newest.
+            # (Setting options resets the dropdown's value, so the choice is read first.)
+            shown, old = self.episode.value, tuple(self.episode.options)
+            follow = shown not in names or shown == old[-1]
             self.episode.options = names
-            if self.episode.value not in names:
-                self.episode.value = names[-1]
+            self.episode.value = names[-1] if follow else shown
             self.status.content = f"**run** `{self.run_dir}` · task `{task_name}` · {len(files)} eval rollouts"
             self._load_episode()
 
@@ -195,7 +215,10 @@ class Viewer:
                         raise KeyError(f"no '{key}' array")
             except Exception as err:  # noqa: BLE001 - a half-written or foreign file
                 self.rollout = None
-                return self._report(f"rollout {path} is unreadable ({type(err).__name__}: {err})")
+                why = str(err).splitlines()[0] if str(err) else type(err).__name__
+                if "pickle" in why.lower():  # numpy's text suggests loading it unsafely: never
+                    why = "it holds Python objects, which a rollout never does"
+                return self._report(f"rollout {path} is not a readable rollout file ({why})")
             self.rollout = ro
             n = ro["qpos"].shape[0]
             self.slider.max = max(n - 1, 1)
@@ -243,7 +266,7 @@ class Viewer:
         self.mode_handles, self.sample_handles = {}, []
         if "mean" not in ro:
             self.plan_text.content = "no planner in this run (actor only)"
-            for b in self.bars:
+            for b in self.bars + self.bar_labels:
                 b.visible = False
             return
         means, scores, best = ro["mean"][t], ro["mode_scores"][t], int(ro["best_mode"][t])
@@ -256,28 +279,30 @@ class Viewer:
             # Lifted above the tracked body (one step per mode) so the paths are not hidden inside it.
             pts = self._path(ro, t, means[i]) + np.array([0.0, 0.0, 0.25 + 0.08 * i])
             chosen = i == best
+            colour = MODE_COLOURS[i % len(MODE_COLOURS)]
+            width = 10.0 if chosen else 3.0 + 4.0 * (1 - rank[i] / max(m - 1, 1))
+            if chosen:  # a white halo under the chosen mode's own colour, as its bar is marked
+                self.mode_handles[-1] = self.server.scene.add_spline_catmull_rom(
+                    "/modes/chosen_halo", pts, color=(255, 255, 255), thickness=width + 6.0, thickness_units="screen"
+                )
             self.mode_handles[i] = self.server.scene.add_spline_catmull_rom(
-                f"/modes/mode_{i}",
-                pts,
-                color=(255, 255, 255) if chosen else MODE_COLOURS[i % len(MODE_COLOURS)],
-                thickness=8.0 if chosen else 2.0 + 4.0 * (1 - rank[i] / max(m - 1, 1)),
-                thickness_units="screen",
+                f"/modes/mode_{i}", pts, color=colour, thickness=width, thickness_units="screen"
             )
         if self.show_samples.value and "top_samples" in ro:
+            lift = np.array([0.0, 0.0, 0.25 + 0.08 * int(ro["best_mode"][t])])  # at the chosen mode's height
             for j, seq in enumerate(ro["top_samples"][t]):
-                pts = self._path(ro, t, seq)
+                pts = self._path(ro, t, seq) + lift
                 self.sample_handles.append(
                     self.server.scene.add_spline_catmull_rom(
-                        f"/samples/s{j}", pts, color=(150, 150, 150), thickness=1.0, thickness_units="screen"
+                        f"/samples/s{j}", pts, color=(200, 200, 200), thickness=2.0, thickness_units="screen"
                     )
                 )
-        for i, b in enumerate(self.bars):
-            b.visible = i < m
+        for i, (label, bar) in enumerate(zip(self.bar_labels, self.bars, strict=True)):
+            label.visible = bar.visible = i < m
             if i < m:
-                b.value = 100.0 * (scores[i] - lo) / (hi - lo) if hi > lo else 100.0
-                b.color = "gray" if i != best else "green"
-        lines = [f"step {t}: chosen mode **{best}** (score {scores[best]:.4g})"]
-        lines += [f"mode {i}: {s:.4g}" for i, s in enumerate(scores)]
+                bar.value = 100.0 * (scores[i] - lo) / (hi - lo) if hi > lo else 100.0
+                label.content = f"{'**★ ' if i == best else ''}mode {i}: {scores[i]:.4g}{'**' if i == best else ''}"
+        lines = [f"step {t}: chosen mode **{best}** (★; bars: score relative to the modes' range)"]
         lines.append(f"action {np.array2string(ro['action'][t], precision=2)}")
         self.plan_text.content = "  \n".join(lines)
 
@@ -301,15 +326,14 @@ class Viewer:
         from elvis_mjx.outputs import read_metrics
 
         rows = read_metrics(path)
-        steps = sorted({r["step"] for r in rows})
-        if not steps:
-            return
-        ev = {r["step"]: r["eval/return_mean"] for r in rows if "eval/return_mean" in r}
-        tr = {r["step"]: r["train/episode_return"] for r in rows if r.get("train/episodes", 0) > 0}
-        x = np.asarray(steps, float)
-        y1 = np.asarray([ev.get(s, np.nan) for s in steps])
-        y2 = np.asarray([tr.get(s, np.nan) for s in steps])
-        self.curves.data = (x, y1, y2)
+        for key, chart in self.curves.items():
+            # Training returns only from chunks in which an episode ended.
+            pts = sorted({r["step"]: r[key] for r in rows if key in r and r.get("train/episodes", 1) > 0}.items())
+            if pts:
+                x, y = np.asarray(pts, float).T
+                if x.size == 1:  # uPlot needs two points for a range: draw the one twice
+                    x, y = np.repeat(x, 2), np.repeat(y, 2)
+                chart.data = (x, y)
 
     def _poll_loop(self):
         while not self._stop.wait(2.0):
