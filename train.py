@@ -107,13 +107,10 @@ def resolve_config(args: argparse.Namespace):
         if not overrides.get("logdir"):
             raise BadInput("--resume needs --logdir RUN_DIR (the run to continue)")
         logdir = pathlib.Path(overrides["logdir"])
-        saved = logdir / "config.json"
-        if not saved.exists():
-            raise BadInput(f"--resume: no run in {logdir} (config.json missing)")
         try:
-            old = Config.from_json(saved.read_text())
-        except (ValueError, TypeError) as err:
-            raise BadInput(f"--resume: {saved} is unreadable: {err}") from err
+            old = Config.of_run(logdir)
+        except ValueError as err:
+            raise BadInput(f"--resume: {err}") from err
         # The saved run defines the config; only resumable fields may be overridden.
         clash = {
             k: (getattr(old, k), v) for k, v in overrides.items() if k not in RESUMABLE_FIELDS and getattr(old, k) != v

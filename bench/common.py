@@ -69,7 +69,7 @@ def restore_run(run_dir: pathlib.Path):
     from elvis_mjx.config import Config
     from elvis_mjx.loop import make_trainer
 
-    cfg = Config.from_json((run_dir / "config.json").read_text())
+    cfg = Config.of_run(run_dir)
     tr = make_trainer(cfg)
     carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
     step, carry = Checkpointer(run_dir / "checkpoints", cfg.keep_checkpoints, cfg.checkpoint_replay).restore(carry)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import pathlib
 from dataclasses import field
 
 
@@ -228,6 +229,17 @@ class Config:
         data = json.loads(text)
         names = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in names})
+
+    @classmethod
+    def of_run(cls, run_dir: str | pathlib.Path) -> Config:
+        """The config a train.py run saved (RUN_DIR/config.json); ValueError naming what is wrong."""
+        saved = pathlib.Path(run_dir) / "config.json"
+        if not saved.exists():
+            raise ValueError(f"no run in {run_dir} (config.json missing)")
+        try:
+            return cls.from_json(saved.read_text())
+        except (ValueError, TypeError) as err:
+            raise ValueError(f"{saved} is unreadable: {err}") from err
 
     def replace(self, **kw) -> Config:
         return dataclasses.replace(self, **kw)

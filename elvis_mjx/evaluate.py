@@ -44,13 +44,10 @@ def load_run(run_dir: pathlib.Path, episodes: int, step: int | None = None):
     from elvis_mjx.config import Config
     from elvis_mjx.loop import make_trainer
 
-    saved = run_dir / "config.json"
-    if not saved.exists():
-        raise BadInput(f"no run in {run_dir} (config.json missing)")
     try:
-        cfg = Config.from_json(saved.read_text())
-    except (ValueError, TypeError) as err:
-        raise BadInput(f"{saved} is unreadable: {err}") from err
+        cfg = Config.of_run(run_dir)
+    except ValueError as err:
+        raise BadInput(str(err)) from err
     if episodes < 1:
         raise BadInput("--episodes must be >= 1")
     cfg = cfg.replace(eval_episodes=episodes, replay_capacity=cfg.num_envs * (cfg.seq_len + 1), resume=False)
