@@ -33,8 +33,8 @@ def test_steps_are_the_tasks_own(env):
         np.testing.assert_allclose(b.reward, t.reward, rtol=1e-6)
         assert float(b.done) == 0.0  # no time limit of its own: brax's wrappers cut episodes
     assert env.observation_size == 5 and env.action_size == 1 and env.backend == "mjx"
-    with pytest.raises(ValueError, match="pass action_repeat and episode_length to brax"):
-        BraxEnv(TASK, action_repeat=2)
+    with pytest.raises(ValueError, match="pass episode_length to brax"):
+        BraxEnv(TASK, episode_length=100)
 
 
 def test_brax_wrappers_truncate_and_reset(env):
