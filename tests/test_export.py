@@ -21,6 +21,18 @@ from elvis_mjx.loop import make_trainer  # noqa: E402
 from elvis_mjx.runner import Policy, run  # noqa: E402
 
 
+@pytest.fixture(scope="module", autouse=True)
+def no_persistent_cache():
+    """Open finding (2026-12-15): with JAX's persistent compilation cache holding the session's
+    earlier entries (cache_env, enabled by an earlier test module), the deserialised export gave
+    other actions than the in-process policy on the same inputs; in a fresh process, with the cache
+    on or off, they agree. This module runs without the persistent cache until that is understood."""
+    was = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    yield
+    jax.config.update("jax_enable_compilation_cache", was)
+
+
 @pytest.fixture(scope="module")
 def sand(tmp_path_factory):
     """An untrained tiny ELVIS on sand_spray (random parameters act as well as any for equality)."""
