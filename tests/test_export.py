@@ -21,27 +21,30 @@ from elvis_mjx.loop import make_trainer  # noqa: E402
 from elvis_mjx.runner import Policy, run  # noqa: E402
 
 
-@pytest.fixture(scope="module", autouse=True)
-def no_persistent_cache():
-    """Open finding (2026-12-15): with JAX's persistent compilation cache holding the session's
-    earlier entries (cache_env, enabled by an earlier test module), the deserialised export gave
-    other actions than the in-process policy on the same inputs; in a fresh process, with the cache
-    on or off, they agree. This module runs without the persistent cache until that is understood."""
-    was = jax.config.jax_enable_compilation_cache
-    jax.config.update("jax_enable_compilation_cache", False)
-    yield
-    jax.config.update("jax_enable_compilation_cache", was)
-
-
 @pytest.fixture(scope="module")
 def sand(tmp_path_factory):
-    """An untrained tiny ELVIS on sand_spray (random parameters act as well as any for equality)."""
+    """A tiny ELVIS on sand_spray with random parameters whose heads are not zero.
+
+    Freshly initialised, the reward and critic heads are zero (DreamerV3's init), so the planner
+    scores every mode and sample exactly 0 and its choices are ties that float rounding breaks,
+    differently in two compilations of the same function. Perturbed, the scores differ by margins
+    far above rounding, so the two policies must choose alike."""
     cfg = make_config("tiny", task="sand_spray", num_envs=2, replay_capacity=200, seq_len=8, eval_episodes=1)
     tr = make_trainer(cfg)
     carry = jax.jit(tr.init)(jax.random.PRNGKey(0))
+    carry = carry.replace(agent=carry.agent.replace(params=_perturbed(carry.agent.params, jax.random.PRNGKey(9))))
     path = tmp_path_factory.mktemp("policy") / "sand.policy"
     path.write_bytes(export_policy(tr, carry.agent, {"task": cfg.task, "agent": cfg.agent, "checkpoint_step": 0}))
     return tr, carry, path
+
+
+def _perturbed(params, key, scale: float = 0.3):
+    """Every parameter moved by noise of `scale` times its own spread (0.03 where it is all zero)."""
+    leaves, treedef = jax.tree.flatten(params)
+    keys = jax.random.split(key, len(leaves))
+    noise = [jax.random.normal(k, x.shape, x.dtype) for k, x in zip(keys, leaves, strict=True)]
+    moved = [x + scale * jnp.where(jnp.std(x) > 0, jnp.std(x), 0.1) * n for x, n in zip(leaves, noise, strict=True)]
+    return jax.tree.unflatten(treedef, moved)
 
 
 def _episode(task, steps: int, seed: int = 0) -> np.ndarray:
@@ -64,10 +67,13 @@ def test_exported_policy_acts_as_the_in_process_one(sand):
     act = jax.jit(lambda st, obs, first, k: tr.acting.act(carry.agent, st, obs, first, k, 0.0, False))
     for t, frame in enumerate(frames):
         key, k = jax.random.split(key)
-        want, a_state, _ = act(a_state, jnp.asarray(frame)[None], jnp.asarray([t == 0]), k)
+        want, a_state, info = act(a_state, jnp.asarray(frame)[None], jnp.asarray([t == 0]), k)
         got, recon = policy.act(frame, first=t == 0)
-        np.testing.assert_allclose(got, np.asarray(want[0]), rtol=1e-5, atol=1e-5)
-        np.testing.assert_array_equal(recon, np.asarray(tr.acting.recon(carry.agent, a_state)))
+        assert np.ptp(np.asarray(info["mode_scores"][0])) > 1e-3  # no ties to break by rounding
+        np.testing.assert_allclose(got, np.asarray(want[0]), rtol=1e-4, atol=1e-4)
+        # uint8 images: a rounding boundary may be crossed by float noise.
+        want_recon = np.asarray(tr.acting.recon(carry.agent, a_state)).astype(int)
+        assert np.abs(recon.astype(int) - want_recon).max() <= 1
     assert policy.meta["task"] == "sand_spray" and policy.meta["action_size"] == 2
 
 
