@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 
 import tasks  # noqa: E402
 from bench.common import print_table, save  # noqa: E402
-from elvis_mjx.render_check import compare  # noqa: E402
+from tasks.render_check import compare  # noqa: E402
 
 
 def label(img: np.ndarray, text: str) -> np.ndarray:

@@ -136,7 +136,7 @@ class Task:
         self.camera = self.default_camera if self.config.camera is None else self.config.camera
         self.renderer = None
         if self.config.obs_type == "pixels":
-            from elvis_mjx.render import Renderer
+            from tasks.render import Renderer
 
             self.renderer = Renderer(
                 self.mj_model,

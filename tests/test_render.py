@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import tasks
-from elvis_mjx.render import Renderer
-from elvis_mjx.render_check import compare
+from tasks.render import Renderer
+from tasks.render_check import compare
 
 
 @pytest.mark.parametrize("name", tasks.DMC_TASKS)
@@ -88,7 +88,7 @@ def test_frame_dropout_and_occluder_statistics():
 @pytest.mark.parametrize("kind", ["sphere", "capsule", "cylinder", "box", "ellipsoid"])
 def test_hit_distance_matches_a_ray_march(kind):
     """Analytic first-hit distances against marching each ray through the primitive's signed field."""
-    from elvis_mjx import render as R
+    from tasks import render as R
 
     rng = np.random.default_rng(0)
     size = {"sphere": (0.5, 0, 0), "capsule": (0.3, 0.7, 0), "cylinder": (0.4, 0.6, 0)}.get(kind, (0.5, 0.3, 0.4))
