@@ -29,7 +29,7 @@ def measure(preset: str, task: str, agent: str, peak: float, **overrides):
     tr = make_trainer(cfg)
     carry = jax.eval_shape(tr.init, jax.random.PRNGKey(0))
     e, n = carry.env, cfg.num_envs
-    act = lambda st, a_st, obs, first, k: tr.acting.act(st, a_st, obs, first, k, 0.3, True)[0]
+    act = lambda st, a_st, obs, first, k: tr.agent.act(st, a_st, obs, first, k, 0.3, True)[0]
     key = jax.random.PRNGKey(0)
     act_f = matmul_flops(act, carry.agent, carry.act, e.obs, e.first, key).flops / n
     upd_f = matmul_flops(tr.update, carry.agent, carry.replay, key).flops

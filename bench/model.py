@@ -22,9 +22,8 @@ import jax.numpy as jnp  # noqa: E402
 
 from bench.common import print_table, save, timed  # noqa: E402
 from bench.flops import matmul_flops  # noqa: E402
-from elvis_mjx.agent import make_agent  # noqa: E402
+from elvis_mjx.agents.elvis import make_learner, model_configs  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
-from elvis_mjx.loop import model_configs  # noqa: E402
 
 
 def fake_batch(key, b, t, a):
@@ -41,7 +40,7 @@ def fake_batch(key, b, t, a):
 def measure(preset: str, dtype: str, b: int, t: int, updates: int, action_size: int = 6, unroll: int = 1):
     cfg = make_config(preset, dtype=dtype, batch_size=b, seq_len=t, scan_unroll=unroll)
     wm, ac, _, opt = model_configs(cfg, action_size, 500)
-    agent = make_agent(wm, ac, opt)
+    agent = make_learner(wm, ac, opt)
     state = jax.jit(agent.init)(jax.random.PRNGKey(0))
     batch = fake_batch(jax.random.PRNGKey(1), b, t, action_size)
 

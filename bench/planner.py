@@ -22,10 +22,9 @@ import jax.numpy as jnp  # noqa: E402
 
 from bench.common import print_table, save, timed  # noqa: E402
 from bench.flops import matmul_flops  # noqa: E402
-from elvis_mjx.agent import make_agent  # noqa: E402
+from elvis_mjx.agents.elvis import make_learner, model_configs  # noqa: E402
+from elvis_mjx.agents.elvis_policy import act, init_act_state  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
-from elvis_mjx.loop import model_configs  # noqa: E402
-from elvis_mjx.policy import act, init_act_state  # noqa: E402
 
 # Dense peak FLOP/s by device kind (vendor datasheets; TF32 tensor-core rate for float32 matmuls).
 PEAK_TFLOPS = {"H100": 494.7, "H200": 494.7}
@@ -43,7 +42,7 @@ def measure(preset, num_envs, modes, samples, horizon, iterations, steps, action
         preset, modes=modes, samples=samples, horizon=horizon, iterations=iterations, num_envs=num_envs, **kw
     )
     wm, ac, plan_cfg, opt = model_configs(cfg, action_size, 500)
-    agent = make_agent(wm, ac, opt)
+    agent = make_learner(wm, ac, opt)
     st = jax.jit(agent.init)(jax.random.PRNGKey(0))
     a0 = init_act_state(agent.nets, plan_cfg, num_envs)
     obs = jax.random.randint(jax.random.PRNGKey(1), (num_envs, 64, 64, 3), 0, 255).astype(jnp.uint8)

@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from bench.common import restore_run  # noqa: E402
 from elvis_mjx import replay as RB  # noqa: E402
-from elvis_mjx import tdmpc2 as TD  # noqa: E402
+from elvis_mjx.agents import tdmpc2 as TD  # noqa: E402
 from elvis_mjx.config import Config  # noqa: E402
 from elvis_mjx.networks import TwoHot  # noqa: E402
 
@@ -44,13 +44,13 @@ def main():
     if not cfg.checkpoint_replay:
         sys.exit(f"error: {a.run_dir} saved no replay buffer (--checkpoint-replay false)")
     _, tr, step, carry = restore_run(a.run_dir)  # (the config checks above run before the build)
-    tcfg, model = tr.agent.cfg, tr.agent.model
+    tcfg, model = tr.agent.parts.cfg, tr.agent.parts.model
     params = TD.full_params(carry.agent.params)
     two_hot = TwoHot(tcfg.num_bins, tcfg.vmax)
 
     @jax.jit
     def stats(replay, params, key):  # arguments, not closed over: the replay is hundreds of MiB
-        batch = RB.sample(replay, key, tr.acting.batch_size, tr.acting.seq_len)
+        batch = RB.sample(replay, key, tr.agent.batch_size, tr.agent.seq_len)
         w = TD.windows(batch, tcfg)
         z = model.apply(params, w["obs"], method=TD.Model.encode)  # [H+1, B, latent]
         pred = model.apply(params, z[:-1], w["action"], method=TD.Model.next)  # one step from each real z
@@ -67,7 +67,7 @@ def main():
     keys = jax.random.split(jax.random.PRNGKey(1), a.batches)
     rows = np.array([jax.device_get(stats(carry.replay, params, k)) for k in keys])
     spread, cons, top, r2, r_var = rows.mean(0)
-    print(f"{a.run_dir.name}: checkpoint at {step} agent steps, {a.batches} batches of {tr.acting.batch_size}")
+    print(f"{a.run_dir.name}: checkpoint at {step} agent steps, {a.batches} batches of {tr.agent.batch_size}")
     print(f"  latent spread (mean per-dim variance over the batch): {spread:.3e}")
     print(f"  one-step consistency error: {cons:.3e} = {cons / max(spread, 1e-30):.3f} x spread")
     print(f"  SimNorm groups' mean largest probability: {top:.3f} (uniform {1 / tcfg.simnorm_dim:.3f}, one-hot 1)")

@@ -18,9 +18,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from bench.common import device_line  # noqa: E402
-from elvis_mjx.agent import make_agent  # noqa: E402
+from elvis_mjx.agents.elvis import make_learner, model_configs  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
-from elvis_mjx.loop import model_configs  # noqa: E402
 
 
 def main():
@@ -31,7 +30,7 @@ def main():
     cfg = make_config(a.preset)
     b, t, n = cfg.batch_size, cfg.seq_len, a.repeats
     wm_cfg, ac_cfg, _, opt_cfg = model_configs(cfg, 1, 500)
-    agent = make_agent(wm_cfg, ac_cfg, opt_cfg)
+    agent = make_learner(wm_cfg, ac_cfg, opt_cfg)
     state = agent.init(jax.random.PRNGKey(0))
     batch = {
         "obs": jnp.zeros((b, t, 64, 64, 3), jnp.uint8),

@@ -61,12 +61,12 @@ def measure(preset, task, agent, ratio, num_envs, chunk, batch_size=None, **kw):
     e = carry.env
     k = jax.random.PRNGKey(3)
     agent_state = carry.agent
-    act_fn = jax.jit(lambda a_st, obs, first, key: tr.acting.act(agent_state, a_st, obs, first, key, 0.3, True)[0])
+    act_fn = jax.jit(lambda a_st, obs, first, key: tr.agent.act(agent_state, a_st, obs, first, key, 0.3, True)[0])
     _, t_act, _ = timed(act_fn, carry.act, e.obs, e.first, k)
     env = tr.env
     _, t_env, _ = timed(jax.jit(env.step), e, jnp.zeros((num_envs, tr.task.action_size)))
     batch_keys = jax.random.split(k, upd)
-    bs, sl = tr.acting.batch_size, tr.acting.seq_len
+    bs, sl = tr.agent.batch_size, tr.agent.seq_len
 
     def one(st, kk, replay):
         return tr.update(st, replay, kk)[0]

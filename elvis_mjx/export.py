@@ -35,14 +35,14 @@ def export_policy(trainer, agent_state, meta: dict, platforms: tuple[str, ...] =
     import jax.numpy as jnp
     import numpy as np
 
-    acting, task = trainer.acting, trainer.task
-    init = acting.init_state(1)
+    agent, task = trainer.agent, trainer.task
+    init = agent.init_act_state(1)
     leaves0, treedef = jax.tree.flatten(init)
 
     def step(leaves, obs, first, key):
         a_state = jax.tree.unflatten(treedef, leaves)
-        action, a_new, _ = acting.act(agent_state, a_state, obs[None], first[None], key, 0.0, False)
-        return action[0], jax.tree.leaves(a_new), acting.recon(agent_state, a_new)
+        action, a_new, _ = agent.act(agent_state, a_state, obs[None], first[None], key, 0.0, False)
+        return action[0], jax.tree.leaves(a_new), agent.recon(agent_state, a_new)
 
     specs = (
         [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves0],

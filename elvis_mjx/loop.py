@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -28,14 +29,10 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as PS
 
 import tasks
-from elvis_mjx import actor_critic as AC
-from elvis_mjx import planner as P
+from elvis_mjx import agents
 from elvis_mjx import replay as RB
-from elvis_mjx import tdmpc2 as TD
-from elvis_mjx.agent import AgentState, OptimConfig, make_agent
-from elvis_mjx.config import Config, episode_discount
-from elvis_mjx.policy import ActState, act, init_act_state
-from elvis_mjx.rssm import WorldModel, WorldModelConfig, features, imagine_actions
+from elvis_mjx.agents.base import Agent, AgentState
+from elvis_mjx.config import Config
 from tasks.base import EnvState
 from tasks.batched import BatchedEnv
 
@@ -45,7 +42,7 @@ class TrainCarry:
     """Everything a run needs to continue exactly: envs, acting state, replay, learner, key."""
 
     env: EnvState  # [B]
-    act: ActState  # [B] (tdmpc2.TDMPC2ActState for the tdmpc2 agent)
+    act: Any  # [B] the agent's acting state (agent.init_act_state)
     replay: RB.Replay
     agent: AgentState
     key: jax.Array
@@ -54,138 +51,10 @@ class TrainCarry:
     pretrained: jax.Array  # bool []: the seed-data pretraining has run
 
 
-def model_configs(cfg: Config, action_size: int, episode_length: int):
-    wm = WorldModelConfig(
-        action_size=action_size,
-        deter=cfg.deter,
-        stoch=cfg.stoch,
-        classes=cfg.classes,
-        hidden=cfg.hidden,
-        depth=cfg.depth,
-        num_bins=cfg.num_bins,
-        bin_limit=cfg.bin_limit,
-        dyn_scale=cfg.kl_dyn_scale,
-        dtype=cfg.dtype,
-        unroll=cfg.scan_unroll,
-    )
-    dreamer = cfg.agent == "dreamerv3"
-    ac = AC.ActorCriticConfig(
-        horizon=cfg.imag_horizon,
-        critics=1 if dreamer else cfg.critics,
-        hidden=cfg.head_hidden,
-        discount=cfg.effective_discount(episode_length),
-        rho=cfg.rho,
-        lambda_mode="fixed" if dreamer else cfg.lambda_mode,
-        lambda_fixed=cfg.lambda_fixed,
-        lambda_schedule=cfg.lambda_schedule,
-        lambda_min=cfg.lambda_min,
-        lambda_max=cfg.lambda_max,
-        ucb_beta=cfg.ucb_beta,
-        actor_grad=cfg.actor_grad,
-        entropy=cfg.entropy,
-        slow_critic_rate=cfg.slow_critic_rate,
-    )
-    plan = P.PlannerConfig(
-        horizon=cfg.horizon,
-        modes=cfg.modes,
-        samples=cfg.samples,
-        iterations=cfg.iterations,
-        temperature=cfg.temperature,
-        min_std=cfg.min_std,
-        max_std=cfg.max_std,
-        elites=cfg.elites,
-        uncertainty_bonus=cfg.uncertainty_bonus,
-        policy_samples_min=cfg.policy_samples_min,
-        policy_samples_max=cfg.policy_samples_max,
-    )
-    opt = OptimConfig(
-        wm_lr=cfg.wm_lr, actor_lr=cfg.ac_lr, critic_lr=cfg.ac_lr, wm_clip=cfg.wm_clip, ac_clip=cfg.ac_clip
-    )
-    return wm, ac, plan, opt
-
-
-def tdmpc2_config(cfg: Config, action_size: int, episode_length: int) -> TD.TDMPC2Config:
-    """TD-MPC2's published settings, sized by the run's config: width, conv channels, planner
-    iterations and Q heads follow `hidden`, `depth`, `iterations`, `critics`; its samples follow
-    `tdmpc2_samples` (elites 1/8 and policy trajectories 3/64 of them, its published ratios); the
-    discount is its episode-length heuristic."""
-    n = cfg.tdmpc2_samples
-    return TD.TDMPC2Config(
-        action_size=action_size,
-        hidden=cfg.hidden,
-        channels=cfg.depth,
-        num_q=max(cfg.critics, 2),
-        iterations=cfg.iterations,
-        num_samples=n,
-        num_elites=max(1, n // 8),
-        num_pi_trajs=max(1, round(n * 3 / 64)),
-        discount=episode_discount(episode_length),
-    )
-
-
-@dataclasses.dataclass(frozen=True)
-class Acting:
-    """How an agent acts, agent-agnostic for the loop:
-    init_state(n) -> per-env acting state (with `prev_action` [n, A]);
-    act(agent_state, act_state, obs, first, key, explore_std, stochastic) -> (action, act_state, info);
-    recon(agent_state, act_state) -> uint8 [64, 64, 3] of env 0 (its world model's reconstruction);
-    imagine(agent_state, act_state, action_seq [H, A], key) -> uint8 [H, 64, 64, 3] or None."""
-
-    init_state: Callable
-    act: Callable
-    recon: Callable
-    imagine: Callable
-    batch_size: int  # sequences per update
-    seq_len: int  # steps per sequence
-
-
-def _to_uint8(img):
-    return jnp.clip((img + 0.5) * 255.0, 0, 255).astype(jnp.uint8)
-
-
-def _make_acting(cfg: Config, task, nets, plan_cfg, use_planner, td_agent) -> Acting:
-    if td_agent is not None:
-        c = td_agent.cfg
-        return Acting(
-            init_state=td_agent.init_act_state,
-            act=lambda st, a_st, obs, first, key, explore_std, stochastic: td_agent.act(
-                st, a_st, obs, first, key, stochastic
-            ),
-            recon=lambda st, a_st: jnp.zeros(task.observation_shape, jnp.uint8),  # no decoder
-            imagine=lambda st, a_st, seq, key: None,
-            batch_size=max(1, cfg.batch_size * cfg.seq_len // (c.horizon + 1)),
-            seq_len=c.seq_len,
-        )
-
-    def act_fn(st, a_st, obs, first, key, explore_std, stochastic):
-        return act(nets, plan_cfg, use_planner, st.params, st.norms, a_st, obs, first, key, explore_std, stochastic)
-
-    def recon(st, a_st):
-        feat0 = features(jax.tree.map(lambda x: x[0], a_st.belief))
-        return _to_uint8(nets.wm.apply(st.params["wm"], feat0, method=WorldModel.decode))
-
-    def imagine(st, a_st, seq, key):
-        b0 = jax.tree.map(lambda x: x[0:1], a_st.belief)
-        traj = imagine_actions(nets.wm, st.params["wm"], b0, seq[:, None], key, mode=True)
-        return _to_uint8(nets.wm.apply(st.params["wm"], features(traj)[1:, 0], method=WorldModel.decode))
-
-    return Acting(
-        init_state=lambda n: init_act_state(nets, plan_cfg, n),
-        act=act_fn,
-        recon=recon,
-        imagine=imagine,
-        batch_size=cfg.batch_size,
-        seq_len=cfg.seq_len,
-    )
-
-
 @dataclasses.dataclass(frozen=True)
 class Trainer:
     cfg: Config
     task: tasks.Task
-    nets: AC.Nets | None  # ELVIS / DreamerV3 modules (None for tdmpc2)
-    plan_cfg: P.PlannerConfig
-    use_planner: bool
     mesh: Mesh
     init: Callable
     chunk: Callable
@@ -193,8 +62,7 @@ class Trainer:
     shard: Callable
     replay_bytes: int
     env: BatchedEnv  # the training envs (benchmarks time their step alone)
-    agent: object  # the learner (agent.Agent or tdmpc2.TDMPC2Agent): init(key), update(state, batch, key)
-    acting: Acting
+    agent: Agent  # the learner and how it acts (agents.base.Agent)
     update: Callable  # (agent_state, replay, key) -> (agent_state, replay, metrics): one update on a replay sample
     host_updates: bool  # update phases run after each chunk as top-level calls (not in its scan)
     run_chunk: Callable  # (carry) -> (carry, summary floats); Python, not jittable; donates carry
@@ -233,20 +101,11 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
     env = BatchedEnv(task, cfg.num_envs)
     eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
     episode_length = task.episode_length
-    wm_cfg, ac_cfg, plan_cfg, opt_cfg = model_configs(cfg, task.action_size, episode_length)
-    if cfg.agent == "tdmpc2":
-        agent = TD.make_tdmpc2(tdmpc2_config(cfg, task.action_size, episode_length))
-        nets = None
-    else:
-        agent = make_agent(wm_cfg, ac_cfg, opt_cfg)
-        nets = agent.nets
-    use_planner = cfg.agent == "tdmpc2" or (cfg.agent == "elvis" and cfg.planner == "gmm")
-    acting = _make_acting(cfg, task, nets, plan_cfg, use_planner, agent if cfg.agent == "tdmpc2" else None)
-    batch_size, seq_len = acting.batch_size, acting.seq_len
+    agent = agents.make(cfg, task)
+    batch_size, seq_len = agent.batch_size, agent.seq_len
     host_updates = cfg.update_placement == "host" or (cfg.update_placement == "auto" and devices[0].platform == "cpu")
     obs_shape = task.observation_shape
-    # ELVIS and DreamerV3 store each step's posterior belief so that replayed windows start warm.
-    latent = (wm_cfg.deter, wm_cfg.stoch) if (nets is not None and cfg.warm_windows) else None
+    latent = agent.latent
     nbytes = RB.check_fits(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size, latent)
     n_pretrain = cfg.pretrain_update_count
 
@@ -254,7 +113,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         k_env, k_agent, key = jax.random.split(key, 3)
         return TrainCarry(
             env=env.reset(k_env),
-            act=acting.init_state(cfg.num_envs),
+            act=agent.init_act_state(cfg.num_envs),
             replay=RB.create(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size, latent),
             agent=agent.init(k_agent),
             key=key,
@@ -327,7 +186,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             return a, carry.act.replace(prev_action=a)
 
         def policy_act(_):
-            a, st, _ = acting.act(carry.agent, carry.act, e.obs, e.first, k_act, cfg.explore_std, True)
+            a, st, _ = agent.act(carry.agent, carry.act, e.obs, e.first, k_act, cfg.explore_std, True)
             return a, st
 
         action, act_state = jax.lax.cond(seed_phase, random_act, policy_act, None)
@@ -396,15 +255,15 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         """eval_episodes full episodes in parallel, planner in eval mode (no exploration noise)."""
         k_env, key = jax.random.split(key)
         e0 = eval_env.reset(k_env)
-        a0 = acting.init_state(cfg.eval_episodes)
+        a0 = agent.init_act_state(cfg.eval_episodes)
 
         def step(c, k):
             e, a_state = c
             k_act, k_img = jax.random.split(k)
-            action, a_new, info = acting.act(carry.agent, a_state, e.obs, e.first, k_act, 0.0, False)
+            action, a_new, info = agent.act(carry.agent, a_state, e.obs, e.first, k_act, 0.0, False)
             rec = {
                 "obs": e.obs[0],
-                "recon": acting.recon(carry.agent, a_new),
+                "recon": agent.recon(carry.agent, a_new),
                 "qpos": e.data.qpos[0],
                 "qvel": e.data.qvel[0],
                 "reward": e.reward[0],
@@ -412,9 +271,9 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             }
             if hasattr(e.data, "height"):  # sand_spray: the heightmap for the viewer
                 rec["height"] = e.data.height[0]
-            if use_planner:
+            if agent.plans:
                 rec.update({k: v[0] for k, v in info.items()})
-                imagined = acting.imagine(carry.agent, a_new, info["mean"][0, info["best_mode"][0]], k_img)
+                imagined = agent.imagine(carry.agent, a_new, info["mean"][0, info["best_mode"][0]], k_img)
                 if imagined is not None:
                     rec["imagined"] = imagined
             e_new = eval_env.step(e, action)
@@ -446,14 +305,8 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
     update_jit = jax.jit(update_once, donate_argnums=(0, 1))
 
     def note_eval(carry: TrainCarry, mean_return: float) -> TrainCarry:
-        """After an evaluation: the λ gate switches from the critics' relative spread to UCB once an
-        eval's mean return exceeds `ucb_after_return` (the reference's ucb_auto_ep_return), for good."""
-        if nets is None:
-            return carry
-        lam = carry.agent.norms.lam
-        on = jnp.logical_or(lam.ucb_on, jnp.bool_(mean_return > cfg.ucb_after_return))
-        norms = carry.agent.norms.replace(lam=lam.replace(ucb_on=on))
-        return carry.replace(agent=carry.agent.replace(norms=norms))
+        """After an evaluation: the agent takes note of its mean return (ELVIS: the λ gate's switch)."""
+        return carry.replace(agent=agent.note_eval(carry.agent, mean_return))
 
     def run_chunk(carry: TrainCarry):
         carry, summary = chunk_jit(carry)
@@ -474,9 +327,6 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
     return Trainer(
         cfg,
         task,
-        nets,
-        plan_cfg,
-        use_planner,
         mesh,
         init,
         chunk,
@@ -485,7 +335,6 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         nbytes,
         env,
         agent,
-        acting,
         update_once,
         host_updates,
         run_chunk,

@@ -62,9 +62,9 @@ def test_exported_policy_acts_as_the_in_process_one(sand):
     tr, carry, path = sand
     policy = Policy(path, seed=5)
     frames = _episode(tr.task, 6)
-    a_state = tr.acting.init_state(1)
+    a_state = tr.agent.init_act_state(1)
     key = jax.random.PRNGKey(5)
-    act = jax.jit(lambda st, obs, first, k: tr.acting.act(carry.agent, st, obs, first, k, 0.0, False))
+    act = jax.jit(lambda st, obs, first, k: tr.agent.act(carry.agent, st, obs, first, k, 0.0, False))
     for t, frame in enumerate(frames):
         key, k = jax.random.split(key)
         want, a_state, info = act(a_state, jnp.asarray(frame)[None], jnp.asarray([t == 0]), k)
@@ -72,7 +72,7 @@ def test_exported_policy_acts_as_the_in_process_one(sand):
         assert np.ptp(np.asarray(info["mode_scores"][0])) > 1e-3  # no ties to break by rounding
         np.testing.assert_allclose(got, np.asarray(want[0]), rtol=1e-4, atol=1e-4)
         # uint8 images: a rounding boundary may be crossed by float noise.
-        want_recon = np.asarray(tr.acting.recon(carry.agent, a_state)).astype(int)
+        want_recon = np.asarray(tr.agent.recon(carry.agent, a_state)).astype(int)
         assert np.abs(recon.astype(int) - want_recon).max() <= 1
     assert policy.meta["task"] == "sand_spray" and policy.meta["action_size"] == 2
 

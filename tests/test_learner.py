@@ -145,11 +145,11 @@ def test_write_latents_puts_each_posterior_before_the_next_row():
 
 def test_planner_uncertainty_bonus_adds_the_depth_weighted_gate_signal():
     """Training-time optimism (reference unc_beta, gamma_depth): score + b Σ_t 0.97^t norm_t."""
-    from elvis_mjx.agent import OptimConfig, make_agent
-    from elvis_mjx.policy import make_world_model_score
+    from elvis_mjx.agents.elvis import OptimConfig, make_learner
+    from elvis_mjx.agents.elvis_policy import make_world_model_score
     from elvis_mjx.rssm import features, imagine_actions
 
-    agent = make_agent(TINY, TINY_AC, OptimConfig())
+    agent = make_learner(TINY, TINY_AC, OptimConfig())
     st = agent.init(jax.random.PRNGKey(0))
     # Critics that disagree: perturb the heads so the gate signal varies across states.
     params = jax.tree.map(lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(5), x.shape), st.params)
@@ -170,11 +170,11 @@ def test_planner_uncertainty_bonus_adds_the_depth_weighted_gate_signal():
 
 def test_scan_unroll_changes_no_number():
     """--scan-unroll only changes the loop structure: the same update, the same metrics."""
-    from elvis_mjx.agent import OptimConfig, make_agent
+    from elvis_mjx.agents.elvis import OptimConfig, make_learner
 
     outs = []
     for unroll in (1, 3):
-        agent = make_agent(dataclasses.replace(TINY, unroll=unroll), TINY_AC, OptimConfig())
+        agent = make_learner(dataclasses.replace(TINY, unroll=unroll), TINY_AC, OptimConfig())
         st = agent.init(jax.random.PRNGKey(0))
         st, metrics, _ = jax.jit(agent.update)(st, _batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))
         outs.append((st, metrics))

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from elvis_mjx import actor_critic as AC
-from elvis_mjx.agent import OptimConfig, make_agent
+from elvis_mjx.agents.elvis import OptimConfig, make_learner
 from elvis_mjx.rssm import WorldModelConfig, features, init_world_model, initial_belief, observe, world_model_loss
 
 TINY = WorldModelConfig(action_size=2, deter=32, stoch=4, classes=4, hidden=32, depth=4, num_bins=31)
@@ -48,7 +48,7 @@ def test_observe_shapes_and_episode_start_resets():
 
 
 def test_losses_and_gradients_finite_and_update_runs():
-    agent = make_agent(TINY, TINY_AC, OptimConfig())
+    agent = make_learner(TINY, TINY_AC, OptimConfig())
     state = agent.init(jax.random.PRNGKey(0))
     new_state, metrics, _ = jax.jit(agent.update)(state, random_batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))
     for k, v in metrics.items():
@@ -59,7 +59,7 @@ def test_losses_and_gradients_finite_and_update_runs():
 
 
 def test_nan_batch_is_skipped_and_counted():
-    agent = make_agent(TINY, TINY_AC, OptimConfig())
+    agent = make_learner(TINY, TINY_AC, OptimConfig())
     state = agent.init(jax.random.PRNGKey(0))
     batch = random_batch(jax.random.PRNGKey(1))
     batch["reward"] = batch["reward"].at[0, 2].set(jnp.nan)
@@ -100,7 +100,7 @@ def test_free_bits_floor_has_zero_gradient():
 def test_bfloat16_compute_keeps_float32_params():
     import dataclasses
 
-    agent = make_agent(dataclasses.replace(TINY, dtype="bfloat16"), TINY_AC, OptimConfig())
+    agent = make_learner(dataclasses.replace(TINY, dtype="bfloat16"), TINY_AC, OptimConfig())
     state = agent.init(jax.random.PRNGKey(0))
     assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(state.params))
     new_state, metrics, _ = jax.jit(agent.update)(state, random_batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))

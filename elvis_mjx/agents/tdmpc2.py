@@ -1,6 +1,7 @@
 """A TD-MPC2-style agent (Hansen et al., 2024) in JAX, for side-by-side runs in this pipeline.
 
-    agent = make_tdmpc2(cfg)              # TDMPC2Config
+    agent = make(cfg, task)               # the loop's contract (agents.base), from the run's config
+    agent = make_tdmpc2(cfg)              # TDMPC2Config: the agent's own parts
     state = agent.init(key)               # agent.AgentState (params {"model", "target_q"})
     state, metrics, _ = agent.update(state, batch, key)   # batch: a replay sequence, see `windows`
     action, act_state, info = agent.act(state, act_state, obs, is_first, key, explore)
@@ -36,7 +37,8 @@ from flax import linen as nn
 from flax import struct
 
 from elvis_mjx import returns as R
-from elvis_mjx.agent import AgentState, guarded_step
+from elvis_mjx.agents.base import Agent, AgentState, guarded_step
+from elvis_mjx.config import Config, episode_discount
 from elvis_mjx.networks import TwoHot, ensemble
 
 
@@ -456,3 +458,44 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
 
     # TD-MPC2 pretrains on its seed data with ordinary updates.
     return TDMPC2Agent(cfg, model, optim, pi_optim, init, update, update, init_act_state, act)
+
+
+def config_from(cfg: Config, action_size: int, episode_length: int) -> TDMPC2Config:
+    """TD-MPC2's published settings, sized by the run's config: width, conv channels, planner
+    iterations and Q heads follow `hidden`, `depth`, `iterations`, `critics`; its samples follow
+    `tdmpc2_samples` (elites 1/8 and policy trajectories 3/64 of them, its published ratios); the
+    discount is its episode-length heuristic."""
+    n = cfg.tdmpc2_samples
+    return TDMPC2Config(
+        action_size=action_size,
+        hidden=cfg.hidden,
+        channels=cfg.depth,
+        num_q=max(cfg.critics, 2),
+        iterations=cfg.iterations,
+        num_samples=n,
+        num_elites=max(1, n // 8),
+        num_pi_trajs=max(1, round(n * 3 / 64)),
+        discount=episode_discount(episode_length),
+    )
+
+
+def make(cfg: Config, task) -> Agent:
+    """TD-MPC2 on the run's task. Its updates take windows of horizon + 1 steps, so it samples as
+    many of them as cover the replayed steps of ELVIS's batch_size x seq_len."""
+    td = make_tdmpc2(config_from(cfg, task.action_size, task.episode_length))
+    c = td.cfg
+    return Agent(
+        init=td.init,
+        update=td.update,
+        pretrain=td.pretrain,
+        init_act_state=td.init_act_state,
+        act=lambda st, a_st, obs, first, key, explore_std, stochastic: td.act(st, a_st, obs, first, key, stochastic),
+        recon=lambda st, a_st: jnp.zeros(task.observation_shape, jnp.uint8),  # no decoder
+        imagine=lambda st, a_st, seq, key: None,
+        note_eval=lambda st, mean_return: st,
+        batch_size=max(1, cfg.batch_size * cfg.seq_len // (c.horizon + 1)),
+        seq_len=c.seq_len,
+        latent=None,
+        plans=True,
+        parts=td,
+    )
