@@ -190,7 +190,7 @@ def _train(cfg, trainer, ckpt, log, stop) -> dict:
     import jax
     import numpy as np
 
-    from elvis_mjx import outputs
+    from elvis_mjx import outputs, rollout
 
     logdir = pathlib.Path(cfg.logdir)
     t0 = time.time()
@@ -259,10 +259,10 @@ def _train(cfg, trainer, ckpt, log, stop) -> dict:
         outputs.plot_curves(logdir, f"{cfg.task} ({cfg.agent})")
         if cfg.video:
             (logdir / "videos").mkdir(exist_ok=True)
-            outputs.write_video(logdir / "videos" / f"eval_{step:09d}.mp4", recs["obs"], recs["recon"])
+            outputs.write_video(logdir / "videos" / f"eval_{step:09d}.mp4", recs.obs, recs.recon)
         if cfg.rollouts:
             (logdir / "rollouts").mkdir(exist_ok=True)
-            outputs.write_rollout(logdir / "rollouts" / f"eval_{step:09d}.npz", cfg.task, step, recs, returns)
+            rollout.write(logdir / "rollouts" / f"eval_{step:09d}.npz", cfg.task, step, recs, returns)
 
     while env_steps < cfg.steps and not stopped:
         t = time.time()

@@ -35,7 +35,7 @@ def main():
     p.add_argument("--constants", type=int, default=9, help="constant actions, evenly spaced in [-1, 1]")
     a = p.parse_args()
     cfg, tr, step, carry = restore_run(a.run_dir)
-    nets, params, env, n = tr.nets, carry.agent.params, tr.env, cfg.num_envs
+    nets, params, env, n = tr.agent.parts.nets, carry.agent.params, tr.env, cfg.num_envs
     wm = params["wm"]
     reward_of = lambda f: nets.two_hot.mean(nets.wm.apply(wm, f, method=WorldModel.reward_logits))
 

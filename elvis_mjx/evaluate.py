@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     import jax
     import numpy as np
 
-    from elvis_mjx import outputs
+    from elvis_mjx import outputs, rollout
 
     args = build_parser().parse_args(argv)
     try:
@@ -101,10 +101,10 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or args.run_dir / f"evaluate-{step}"
     (out / "rollouts").mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(cfg.to_json())
-    outputs.write_rollout(out / "rollouts" / f"eval_{step:09d}.npz", cfg.task, step, recs, returns)
+    rollout.write(out / "rollouts" / f"eval_{step:09d}.npz", cfg.task, step, recs, returns)
     if args.video:
         (out / "videos").mkdir(exist_ok=True)
-        outputs.write_video(out / "videos" / f"eval_{step:09d}.mp4", recs["obs"], recs["recon"])
+        outputs.write_video(out / "videos" / f"eval_{step:09d}.mp4", recs.obs, recs.recon)
     result = {
         "run": str(args.run_dir),
         "task": cfg.task,

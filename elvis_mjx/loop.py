@@ -1,10 +1,10 @@
-"""The training loop: one jitted `lax.scan` per chunk over agent steps (DESIGN.md, Data flow).
+"""The training loop: one jitted `lax.scan` per chunk over agent steps (docs/DESIGN.md, Data flow).
 
 Each scan step, for all B envs at once:
   1. write the current (obs, previous action, reward, cont, is_first) to the on-device replay;
-  2. act: random during the seed phase, else posterior belief update + GMM-MPPI (or the actor);
-  3. step the batched MJX envs (physics x action_repeat, then render);
-  4. every `train_every` steps: `updates_per_train` world-model + actor-critic updates.
+  2. act: random during the seed phase, else the agent's `act` (ELVIS: posterior + GMM-MPPI);
+  3. step the batched envs (physics x action_repeat, then render);
+  4. every `train_every` steps: `updates_per_train` updates of the agent.
 Between chunks (Python): logging, evaluation, checkpoints, videos and rollout files (`train.py`).
 
 `make_trainer(cfg)` returns a `Trainer` of pure functions: `init(key)`, `chunk(carry)`,
@@ -13,6 +13,7 @@ what a caller steps: the jitted chunk, plus, with `update_placement` host, the u
 fell due during the chunk, run after it as top-level jitted updates (same number, same batches
 from the replay, but after the chunk's last env step rather than interleaved). XLA:CPU runs an
 update ~3x slower inside a loop body (docs/RESULTS.md), so CPU runs default to host placement.
+The loop knows agents only through their contract (`agents.base.Agent`).
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from elvis_mjx import agents
 from elvis_mjx import replay as RB
 from elvis_mjx.agents.base import Agent, AgentState
 from elvis_mjx.config import Config
+from elvis_mjx.rollout import make_evaluate
+from elvis_mjx.updates import make_updates
 from tasks.base import EnvState
 from tasks.batched import BatchedEnv
 
@@ -56,17 +59,17 @@ class Trainer:
     cfg: Config
     task: tasks.Task
     mesh: Mesh
-    init: Callable
-    chunk: Callable
-    evaluate: Callable
-    shard: Callable
+    init: Callable  # key -> TrainCarry
+    chunk: Callable  # carry -> (carry, summary): chunk_steps loop steps (pure; run_chunk jits it)
+    evaluate: Callable  # (carry, key) -> (returns [E], rollout.Rollout of env 0, task end metrics)
+    shard: Callable  # carry -> carry placed on the mesh
     replay_bytes: int
     env: BatchedEnv  # the training envs (benchmarks time their step alone)
     agent: Agent  # the learner and how it acts (agents.base.Agent)
     update: Callable  # (agent_state, replay, key) -> (agent_state, replay, metrics): one update on a replay sample
     host_updates: bool  # update phases run after each chunk as top-level calls (not in its scan)
     run_chunk: Callable  # (carry) -> (carry, summary floats); Python, not jittable; donates carry
-    note_eval: Callable  # (carry, eval mean return) -> carry: the λ gate's switch to UCB
+    note_eval: Callable  # (carry, eval mean return) -> carry: what the agent learns from an eval
 
 
 def _env_sharding(mesh: Mesh, tree, axis: int):
@@ -100,62 +103,27 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         raise ValueError("training needs pixel observations")
     env = BatchedEnv(task, cfg.num_envs)
     eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
-    episode_length = task.episode_length
     agent = agents.make(cfg, task)
-    batch_size, seq_len = agent.batch_size, agent.seq_len
+    seq_len, n_pretrain = agent.seq_len, cfg.pretrain_update_count
     host_updates = cfg.update_placement == "host" or (cfg.update_placement == "auto" and devices[0].platform == "cpu")
-    obs_shape = task.observation_shape
-    latent = agent.latent
-    nbytes = RB.check_fits(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size, latent)
-    n_pretrain = cfg.pretrain_update_count
+    new_replay = lambda capacity: RB.create(
+        capacity, cfg.num_envs, task.observation_shape, task.action_size, agent.latent
+    )
+    nbytes = RB.check_fits(cfg.replay_capacity, cfg.num_envs, task.observation_shape, task.action_size, agent.latent)
+    updates = make_updates(cfg, agent, jax.eval_shape(lambda: new_replay(cfg.num_envs * (seq_len + 1))))
 
     def init(key) -> TrainCarry:
         k_env, k_agent, key = jax.random.split(key, 3)
         return TrainCarry(
             env=env.reset(k_env),
             act=agent.init_act_state(cfg.num_envs),
-            replay=RB.create(cfg.replay_capacity, cfg.num_envs, obs_shape, task.action_size, latent),
+            replay=new_replay(cfg.replay_capacity),
             agent=agent.init(k_agent),
             key=key,
             env_steps=jnp.int32(0),
             loop_steps=jnp.int32(0),
             pretrained=jnp.bool_(n_pretrain == 0),
         )
-
-    def update_once(agent_state, replay, key, fn=None):
-        """One update on a fresh replay sample; with stored latents, the update's posteriors go back
-        into the rows it replayed. Returns (agent_state, replay, metrics)."""
-        k_s, k_u = jax.random.split(key)
-        t, env_idx = RB.sample_index(replay, k_s, batch_size, seq_len)
-        agent_state, metrics, posts = (fn or agent.update)(agent_state, RB.gather(replay, t, env_idx), k_u)
-        if latent is not None:
-            to_batch = lambda x: jnp.swapaxes(x, 0, 1)  # [T, B, ...] -> [B, T, ...]
-            stoch_idx = jnp.argmax(posts.stoch, -1)
-            replay = RB.write_latents(replay, t, env_idx, to_batch(posts.deter), to_batch(stoch_idx))
-        return agent_state, replay, metrics
-
-    def update_phase(agent_state, replay, key, n=None, fn=None):
-        """`n` updates in a scan (default updates_per_train); returns (state, replay, last metrics)."""
-        n = cfg.updates_per_train if n is None else n
-        if n == 0:  # traced (lax.cond traces both branches) but never run
-            return agent_state, replay, _zero_metrics()
-
-        def one(carry, k):
-            st, rb, m = update_once(*carry, k, fn)
-            return (st, rb), m
-
-        (agent_state, replay), metrics = jax.lax.scan(one, (agent_state, replay), jax.random.split(key, n))
-        return agent_state, replay, jax.tree.map(lambda x: x[-1], metrics)
-
-    def pretrain_phase(agent_state, replay, key):
-        """The reference's seed pretraining: n_pretrain updates (agent.pretrain) on the seed data."""
-        st, rb, _ = update_phase(agent_state, replay, key, n_pretrain, agent.pretrain)
-        return st, rb
-
-    metric_shapes = {}
-
-    def _zero_metrics():
-        return {k: jnp.float32(0.0) for k in metric_shapes["names"]}
 
     def loop_step(carry: TrainCarry, _):
         key, k_act, k_upd, k_pre = jax.random.split(carry.key, 4)
@@ -167,7 +135,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             "cont": e.discount,
             "is_first": e.first,
         }
-        if latent is not None:  # the belief before this obs (reset at an episode start anyway)
+        if agent.latent is not None:  # the belief before this obs (reset at an episode start anyway)
             record["belief_deter"] = carry.act.belief.deter
             record["belief_stoch"] = jnp.argmax(carry.act.belief.stoch, -1)
         replay = RB.add(carry.replay, record)
@@ -176,17 +144,16 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         pretrain_now = (~seed_phase) & (~carry.pretrained) & (RB.size(replay) >= seq_len)
         agent_state, replay = jax.lax.cond(
             pretrain_now,
-            lambda: pretrain_phase(carry.agent, replay, k_pre),
+            lambda: updates.phase(carry.agent, replay, k_pre, n_pretrain, agent.pretrain)[:2],
             lambda: (carry.agent, replay),
         )
-        carry = carry.replace(agent=agent_state, pretrained=carry.pretrained | pretrain_now)
 
         def random_act(_):
             a = jax.random.uniform(k_act, (cfg.num_envs, task.action_size), minval=-1.0, maxval=1.0)
             return a, carry.act.replace(prev_action=a)
 
         def policy_act(_):
-            a, st, _ = agent.act(carry.agent, carry.act, e.obs, e.first, k_act, cfg.explore_std, True)
+            a, st, _ = agent.act(agent_state, carry.act, e.obs, e.first, k_act, cfg.explore_std, True)
             return a, st
 
         action, act_state = jax.lax.cond(seed_phase, random_act, policy_act, None)
@@ -198,12 +165,12 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             & (cfg.updates_per_train > 0)
         )
         if host_updates:  # counted here ("trained"), run after the chunk by run_chunk
-            agent_state, metrics = carry.agent, _zero_metrics()
+            metrics = updates.zeros()
         else:
             agent_state, replay, metrics = jax.lax.cond(
                 should_train,
-                lambda: update_phase(carry.agent, replay, k_upd),
-                lambda: (carry.agent, replay, _zero_metrics()),
+                lambda: updates.phase(agent_state, replay, k_upd),
+                lambda: (agent_state, replay, updates.zeros()),
             )
         finished = new_env.done
         out = {
@@ -211,78 +178,34 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             "ep_return_sum": jnp.sum(jnp.where(finished, new_env.metrics["episode_return"], 0.0)),
             "ep_count": jnp.sum(finished.astype(jnp.float32)),
             "reward_mean": jnp.mean(new_env.reward),
+            "pretrained_now": pretrain_now.astype(jnp.float32),
             **metrics,
         }
         new = TrainCarry(
-            new_env,
-            act_state,
-            replay,
-            agent_state,
-            key,
-            carry.env_steps + cfg.num_envs,
-            carry.loop_steps + 1,
-            carry.pretrained,
+            env=new_env,
+            act=act_state,
+            replay=replay,
+            agent=agent_state,
+            key=key,
+            env_steps=carry.env_steps + cfg.num_envs,
+            loop_steps=carry.loop_steps + 1,
+            pretrained=carry.pretrained | pretrain_now,
         )
-        out["pretrained_now"] = pretrain_now.astype(jnp.float32)
         return new, out
-
-    # Discover the metric names once (abstractly, no compute).
-    def _probe():
-        st = agent.init(jax.random.PRNGKey(0))
-        rb = RB.create(cfg.num_envs * (seq_len + 1), cfg.num_envs, obs_shape, task.action_size, latent)
-        batch = RB.sample(rb, jax.random.PRNGKey(0), batch_size, seq_len)
-        return agent.update(st, batch, jax.random.PRNGKey(1))[1]
-
-    metric_shapes["names"] = sorted(jax.eval_shape(_probe).keys())
 
     def chunk(carry: TrainCarry):
         carry, outs = jax.lax.scan(loop_step, carry, None, length=cfg.chunk_steps)
-        trained = outs["trained"]
+        trained, episodes = outs["trained"], jnp.sum(outs["ep_count"])
         n_train = jnp.sum(trained)
-        summary = {
-            k: jnp.sum(v * trained) / jnp.maximum(n_train, 1.0) for k, v in outs.items() if k in metric_shapes["names"]
-        }
-        summary["train/episodes"] = jnp.sum(outs["ep_count"])
-        summary["train/episode_return"] = jnp.sum(outs["ep_return_sum"]) / jnp.maximum(jnp.sum(outs["ep_count"]), 1.0)
+        summary = {k: jnp.sum(outs[k] * trained) / jnp.maximum(n_train, 1.0) for k in updates.names}
+        summary["train/episodes"] = episodes
+        summary["train/episode_return"] = jnp.sum(outs["ep_return_sum"]) / jnp.maximum(episodes, 1.0)
         summary["train/reward_mean"] = jnp.mean(outs["reward_mean"])
         summary["train/update_phases"] = n_train
         summary["train/pretrain_updates"] = jnp.sum(outs["pretrained_now"]) * n_pretrain
         summary["train/updates_skipped_total"] = carry.agent.skipped.astype(jnp.float32)
         summary["train/nonfinite_env_resets"] = jnp.sum(carry.env.metrics["nonfinite"])
         return carry, summary
-
-    def evaluate(carry: TrainCarry, key):
-        """eval_episodes full episodes in parallel, planner in eval mode (no exploration noise)."""
-        k_env, key = jax.random.split(key)
-        e0 = eval_env.reset(k_env)
-        a0 = agent.init_act_state(cfg.eval_episodes)
-
-        def step(c, k):
-            e, a_state = c
-            k_act, k_img = jax.random.split(k)
-            action, a_new, info = agent.act(carry.agent, a_state, e.obs, e.first, k_act, 0.0, False)
-            rec = {
-                "obs": e.obs[0],
-                "recon": agent.recon(carry.agent, a_new),
-                "qpos": e.data.qpos[0],
-                "qvel": e.data.qvel[0],
-                "reward": e.reward[0],
-                "action": action[0],
-            }
-            if hasattr(e.data, "height"):  # sand_spray: the heightmap for the viewer
-                rec["height"] = e.data.height[0]
-            if agent.plans:
-                rec.update({k: v[0] for k, v in info.items()})
-                imagined = agent.imagine(carry.agent, a_new, info["mean"][0, info["best_mode"][0]], k_img)
-                if imagined is not None:
-                    rec["imagined"] = imagined
-            e_new = eval_env.step(e, action)
-            return (e_new, a_new), rec
-
-        (e_end, _), recs = jax.lax.scan(step, (e0, a0), jax.random.split(key, episode_length))
-        # Task-specific episode-end metrics (sand_spray's surface quality) ride along.
-        extra = {k: v for k, v in e_end.metrics.items() if k.startswith("r_")}
-        return e_end.metrics["episode_return"], recs, extra
 
     def shard(carry: TrainCarry) -> TrainCarry:
         """Places the carry on the mesh: env axes split over devices, the rest replicated."""
@@ -302,11 +225,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         return jax.jit(lambda c: jax.tree.map(jnp.copy, c), out_shardings=shardings)(carry)
 
     chunk_jit = jax.jit(chunk, donate_argnums=0)
-    update_jit = jax.jit(update_once, donate_argnums=(0, 1))
-
-    def note_eval(carry: TrainCarry, mean_return: float) -> TrainCarry:
-        """After an evaluation: the agent takes note of its mean return (ELVIS: the λ gate's switch)."""
-        return carry.replace(agent=agent.note_eval(carry.agent, mean_return))
+    update_jit = jax.jit(updates.once, donate_argnums=(0, 1))
 
     def run_chunk(carry: TrainCarry):
         carry, summary = chunk_jit(carry)
@@ -320,23 +239,24 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
                 metrics.append(m)
             carry = carry.replace(agent=agent_state, replay=replay)
             if metrics:
-                summary.update({k: jnp.mean(jnp.stack([m[k] for m in metrics])) for k in metric_shapes["names"]})
+                summary.update({k: jnp.mean(jnp.stack([m[k] for m in metrics])) for k in updates.names})
             summary["train/updates_skipped_total"] = carry.agent.skipped.astype(jnp.float32)
         return carry, jax.tree.map(float, summary)
 
+    evaluate = make_evaluate(agent, eval_env, task, task.episode_length, cfg.eval_episodes)
     return Trainer(
-        cfg,
-        task,
-        mesh,
-        init,
-        chunk,
-        evaluate,
-        shard,
-        nbytes,
-        env,
-        agent,
-        update_once,
-        host_updates,
-        run_chunk,
-        note_eval,
+        cfg=cfg,
+        task=task,
+        mesh=mesh,
+        init=init,
+        chunk=chunk,
+        evaluate=lambda carry, key: evaluate(carry.agent, key),
+        shard=shard,
+        replay_bytes=nbytes,
+        env=env,
+        agent=agent,
+        update=updates.once,
+        host_updates=host_updates,
+        run_chunk=run_chunk,
+        note_eval=lambda carry, mean_return: carry.replace(agent=agent.note_eval(carry.agent, mean_return)),
     )

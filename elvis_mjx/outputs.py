@@ -1,4 +1,4 @@
-"""Run outputs: metrics.jsonl + TensorBoard, curves.png, eval videos, viewer rollout files.
+"""Run outputs: metrics.jsonl + TensorBoard, curves.png, eval videos (rollout files: elvis_mjx.rollout).
 
 Metric names are namespaced: `train/` (acting and learning statistics), `eval/` (evaluation
 returns), `loss/` (loss terms), `perf/` (throughput); docs/METRICS.md explains each.
@@ -109,12 +109,3 @@ def write_video(path: pathlib.Path, obs: np.ndarray, recon: np.ndarray, fps: int
         big = cv2.resize(f, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
         writer.write(cv2.cvtColor(big, cv2.COLOR_RGB2BGR))
     writer.release()
-
-
-def write_rollout(path: pathlib.Path, task: str, step: int, recs: dict, returns: np.ndarray) -> None:
-    """One eval episode of env 0 for the viewer (npz, written to a temp name then renamed)."""
-    data = {k: np.asarray(v) for k, v in recs.items()}
-    data["returns"] = np.asarray(returns)
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, task=np.array(task), step=np.array(step), **data)
-    tmp.replace(path)

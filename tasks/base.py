@@ -391,6 +391,10 @@ class Task:
         _, _, data, _ = jax.lax.while_loop(cond, body, init)
         return data
 
+    def rollout_extras(self, data: mjx.Data) -> dict[str, jax.Array]:
+        """What a rollout file keeps of each step's state (the viewer replays the pose from it)."""
+        return {"qpos": data.qpos, "qvel": data.qvel}
+
     def describe(self) -> dict[str, Any]:
         return {
             "task": self.task_name,

@@ -278,6 +278,10 @@ class SandSpray:
             rng=rng,
         )
 
+    def rollout_extras(self, data: SprayData) -> dict[str, jax.Array]:
+        """The nozzle's pose and the heightmap, for the viewer."""
+        return {"qpos": data.qpos, "qvel": data.qvel, "height": data.height}
+
     def describe(self) -> dict[str, Any]:
         return {"task": self.task_name, **dataclasses.asdict(self.config)}
 

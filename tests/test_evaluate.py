@@ -34,7 +34,7 @@ def test_evaluate_matches_the_runs_own_eval_and_writes_viewer_outputs(full_run, 
     lam = carry.agent.norms.lam.replace(ucb_on=jax.numpy.bool_(False))
     carry = carry.replace(agent=carry.agent.replace(norms=carry.agent.norms.replace(lam=lam)))
     returns, recs, _ = jax.jit(trainer.evaluate)(carry, key)
-    assert returns.shape == (cfg["eval_episodes"],) and recs["qpos"].shape[0] == 25
+    assert returns.shape == (cfg["eval_episodes"],) and recs.task["qpos"].shape[0] == 25
     np.testing.assert_allclose(float(returns.mean()), logged[-1]["eval/return_mean"], rtol=1e-4)
     np.testing.assert_allclose(float(returns.min()), logged[-1]["eval/return_min"], rtol=1e-4)
 

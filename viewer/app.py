@@ -32,6 +32,7 @@ import traceback
 import numpy as np
 import viser
 
+from elvis_mjx.rollout import read as read_rollout
 from viewer import scene as S
 
 MODE_COLOURS = [
@@ -208,8 +209,7 @@ class Viewer:
                 self.rollout = None
                 return
             try:
-                with np.load(path) as f:
-                    ro = {k: f[k] for k in f.files}
+                ro = read_rollout(path)
                 for key in ("qpos", "obs", "recon"):
                     if key not in ro:
                         raise KeyError(f"no '{key}' array")

@@ -1,0 +1,99 @@
+"""Evaluation episodes and the rollout file they leave for the viewer (docs/DESIGN.md, Data).
+
+`make_evaluate(...)` returns evaluate(agent_state, key) -> (returns [E], Rollout of env 0, extra):
+E episodes in parallel from fresh resets, the agent acting without exploration noise.
+
+The rollout file (`rollouts/eval_STEP.npz`, `write` / `read`) holds one `Rollout` flattened to
+arrays plus `task`, `step` and `returns` [E]; its keys are the field names below, the planner's
+and the task's entries at top level. Writer, evaluation and viewer share this one schema.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import jax
+import numpy as np
+from flax import struct
+
+# The planner fields an agent's `act` info carries when it plans (agents.base.Agent.plans).
+PLAN_FIELDS = ("mean", "std", "mode_scores", "best_mode", "top_samples", "top_scores")
+
+
+@struct.dataclass
+class Rollout:
+    """One episode of env 0, step-major [T, ...].
+
+    obs, recon: uint8 [T, 64, 64, 3] the observation and the agent's reconstruction of it
+    reward [T], action [T, A]: the reward on arriving at obs, the action taken from it
+    task: the task's own per-step arrays (`Task.rollout_extras`: qpos [T, nq], qvel [T, nv];
+          sand_spray adds height [T, G, G])
+    plan: the planner's outputs per step when the agent plans (PLAN_FIELDS: mean [T, M, H, A],
+          std, mode_scores [T, M], best_mode [T], top_samples [T, K, H, A], top_scores [T, K]), else {}
+    imagined: uint8 [T, H, 64, 64, 3] the world model's imagination along the chosen mode, or None
+    """
+
+    obs: jax.Array
+    recon: jax.Array
+    reward: jax.Array
+    action: jax.Array
+    task: dict
+    plan: dict
+    imagined: jax.Array | None = None
+
+    def arrays(self) -> dict:
+        """The file's arrays: the fixed fields, then the task's and the planner's at top level."""
+        out = {"obs": self.obs, "recon": self.recon, "reward": self.reward, "action": self.action}
+        out.update(self.task)
+        out.update(self.plan)
+        if self.imagined is not None:
+            out["imagined"] = self.imagined
+        return out
+
+
+def make_evaluate(agent, eval_env, task, episode_length: int, num_episodes: int):
+    """evaluate(agent_state, key) -> (episode returns [E], Rollout of env 0, task's end metrics)."""
+
+    def evaluate(agent_state, key):
+        k_env, key = jax.random.split(key)
+        e0 = eval_env.reset(k_env)
+        a0 = agent.init_act_state(num_episodes)
+
+        def step(c, k):
+            e, a_state = c
+            k_act, k_img = jax.random.split(k)
+            action, a_new, info = agent.act(agent_state, a_state, e.obs, e.first, k_act, 0.0, False)
+            imagined = None
+            if agent.plans:
+                imagined = agent.imagine(agent_state, a_new, info["mean"][0, info["best_mode"][0]], k_img)
+            rec = Rollout(
+                obs=e.obs[0],
+                recon=agent.recon(agent_state, a_new),
+                reward=e.reward[0],
+                action=action[0],
+                task={k: v[0] for k, v in task.rollout_extras(e.data).items()},
+                plan={k: v[0] for k, v in info.items()} if agent.plans else {},
+                imagined=imagined,
+            )
+            return (eval_env.step(e, action), a_new), rec
+
+        (e_end, _), recs = jax.lax.scan(step, (e0, a0), jax.random.split(key, episode_length))
+        # Task-specific episode-end metrics (sand_spray's surface quality) ride along.
+        extra = {k: v for k, v in e_end.metrics.items() if k.startswith("r_")}
+        return e_end.metrics["episode_return"], recs, extra
+
+    return evaluate
+
+
+def write(path: pathlib.Path, task: str, step: int, rollout: Rollout, returns) -> None:
+    """The rollout file (npz, written to a temp name then renamed)."""
+    data = {k: np.asarray(v) for k, v in rollout.arrays().items()}
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, task=np.array(task), step=np.array(step), returns=np.asarray(returns), **data)
+    tmp.replace(path)
+
+
+def read(path: pathlib.Path) -> dict:
+    """A rollout file's arrays by name (raises ValueError for a file holding Python objects)."""
+    with np.load(path) as f:
+        return {k: f[k] for k in f.files}
