@@ -22,19 +22,20 @@ import jax.numpy as jnp  # noqa: E402
 
 from bench.common import print_table, save, timed  # noqa: E402
 from bench.flops import matmul_flops  # noqa: E402
+from elvis_mjx import replay as RB  # noqa: E402
 from elvis_mjx.agents.elvis import make_learner, model_configs  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 
 
 def fake_batch(key, b, t, a):
     k1, k2, k3 = jax.random.split(key, 3)
-    return {
-        "obs": jax.random.randint(k1, (b, t, 64, 64, 3), 0, 255).astype(jnp.uint8),
-        "action": jax.random.uniform(k2, (b, t, a), minval=-1, maxval=1),
-        "reward": jax.random.uniform(k3, (b, t)),
-        "cont": jnp.ones((b, t)),
-        "is_first": jnp.zeros((b, t), bool).at[:, 0].set(True),
-    }
+    return RB.Step(
+        obs=jax.random.randint(k1, (b, t, 64, 64, 3), 0, 255).astype(jnp.uint8),
+        action=jax.random.uniform(k2, (b, t, a), minval=-1, maxval=1),
+        reward=jax.random.uniform(k3, (b, t)),
+        cont=jnp.ones((b, t)),
+        is_first=jnp.zeros((b, t), bool).at[:, 0].set(True),
+    )
 
 
 def measure(preset: str, dtype: str, b: int, t: int, updates: int, action_size: int = 6, unroll: int = 1):

@@ -18,6 +18,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from bench.common import device_line  # noqa: E402
+from elvis_mjx import replay as RB  # noqa: E402
 from elvis_mjx.agents.elvis import make_learner, model_configs  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 
@@ -32,13 +33,13 @@ def main():
     wm_cfg, ac_cfg, _, opt_cfg = model_configs(cfg, 1, 500)
     agent = make_learner(wm_cfg, ac_cfg, opt_cfg)
     state = agent.init(jax.random.PRNGKey(0))
-    batch = {
-        "obs": jnp.zeros((b, t, 64, 64, 3), jnp.uint8),
-        "action": jnp.zeros((b, t, 1)),
-        "reward": jnp.zeros((b, t)),
-        "cont": jnp.ones((b, t)),
-        "is_first": jnp.zeros((b, t), bool),
-    }
+    batch = RB.Step(
+        obs=jnp.zeros((b, t, 64, 64, 3), jnp.uint8),
+        action=jnp.zeros((b, t, 1)),
+        reward=jnp.zeros((b, t)),
+        cont=jnp.ones((b, t)),
+        is_first=jnp.zeros((b, t), bool),
+    )
     update = jax.jit(agent.update)
 
     @jax.jit

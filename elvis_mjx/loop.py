@@ -128,17 +128,17 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
     def loop_step(carry: TrainCarry, _):
         key, k_act, k_upd, k_pre = jax.random.split(carry.key, 4)
         e = carry.env
-        record = {
-            "obs": e.obs,
-            "action": jnp.where(e.first[:, None], 0.0, carry.act.prev_action),
-            "reward": e.reward,
-            "cont": e.discount,
-            "is_first": e.first,
-        }
-        if agent.latent is not None:  # the belief before this obs (reset at an episode start anyway)
-            record["belief_deter"] = carry.act.belief.deter
-            record["belief_stoch"] = jnp.argmax(carry.act.belief.stoch, -1)
-        replay = RB.add(carry.replay, record)
+        stored = agent.latent is not None  # the belief before this obs (reset at an episode start anyway)
+        row = RB.Step(
+            obs=e.obs,
+            action=jnp.where(e.first[:, None], 0.0, carry.act.prev_action),
+            reward=e.reward,
+            cont=e.discount,
+            is_first=e.first,
+            belief_deter=carry.act.belief.deter if stored else None,
+            belief_stoch=jnp.argmax(carry.act.belief.stoch, -1) if stored else None,
+        )
+        replay = RB.add(carry.replay, row)
         seed_phase = carry.env_steps < cfg.seed_steps
         # The first step after the seed phase first pretrains on the seed data, then acts.
         pretrain_now = (~seed_phase) & (~carry.pretrained) & (RB.size(replay) >= seq_len)

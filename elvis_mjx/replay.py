@@ -5,11 +5,11 @@ loop step writes one row for all B envs at slot `pos % C`. A sampled window of l
 crosses the write pointer, so it is always a contiguous piece of one env's history (it may cross
 episode boundaries; `is_first` marks them and the world model resets there, as in DreamerV3).
 
-A record (one row): obs uint8 [H, W, 3], action [A] (the action that led to obs), reward [],
-cont [] (1 - terminal), is_first [] bool; with `latent=(deter, stoch)` also the posterior belief
-*before* obs (the one the step that saw obs started from): belief_deter bfloat16 [deter] and
-belief_stoch uint8 [stoch] (class indices of the one-hot sample). The acting loop writes it, and
-each update overwrites the rows it replayed with its own fresher posteriors (`write_latents`).
+Rows, the storage and sampled batches are all a `Step` (its docstring has the fields), with
+leading axes [B] (one row of B envs), [C, B] (the storage) or [batch, length] (a sample). With
+`latent=(deter, stoch)` a row also holds the posterior belief *before* obs: the acting loop writes
+it, and each update overwrites the rows it replayed with its own fresher posteriors
+(`write_latents`).
 """
 
 from __future__ import annotations
@@ -21,12 +21,32 @@ from flax import struct
 
 
 @struct.dataclass
+class Step:
+    """One step of one env (add the leading axes of a row, the storage or a batch).
+
+    obs uint8 [H, W, 3]; action [A]: the action that led to obs (0 at an episode's first step);
+    reward []: received on arriving at obs; cont []: 1 - terminal; is_first [] bool;
+    belief_deter bfloat16 [deter] and belief_stoch uint8 [stoch] (class indices of the one-hot
+    sample): the posterior belief before obs, or None where the agent stores none (Agent.latent).
+    """
+
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    cont: jax.Array
+    is_first: jax.Array
+    belief_deter: jax.Array | None = None
+    belief_stoch: jax.Array | None = None
+
+
+@struct.dataclass
 class Replay:
-    data: dict  # field -> [C, B, ...]
+    data: Step  # [C, B, ...]
     pos: jax.Array  # int32 [] rows written so far (slot = pos % C)
 
 
 def record_spec(obs_shape, action_size, latent: tuple[int, int] | None = None) -> dict:
+    """Step field -> (shape, dtype) of one env's step."""
     spec = {
         "obs": (tuple(obs_shape), jnp.uint8),
         "action": ((action_size,), jnp.float32),
@@ -88,32 +108,26 @@ def check_fits(capacity: int, num_envs: int, obs_shape, action_size, latent=None
 
 def create(capacity: int, num_envs: int, obs_shape, action_size, latent=None) -> Replay:
     slots = capacity // num_envs
-    data = {
-        k: jnp.zeros((slots, num_envs) + shape, dtype)
-        for k, (shape, dtype) in record_spec(obs_shape, action_size, latent).items()
-    }
+    spec = record_spec(obs_shape, action_size, latent)
+    data = Step(**{k: jnp.zeros((slots, num_envs) + shape, dtype) for k, (shape, dtype) in spec.items()})
     return Replay(data=data, pos=jnp.int32(0))
 
 
-def add(replay: Replay, record: dict) -> Replay:
-    """Writes one row: every field [B, ...]."""
-    slots = next(iter(replay.data.values())).shape[0]
-    slot = replay.pos % slots
-    data = {
-        k: jax.lax.dynamic_update_index_in_dim(v, record[k].astype(v.dtype), slot, 0) for k, v in replay.data.items()
-    }
-    return Replay(data=data, pos=replay.pos + 1)
+def add(replay: Replay, row: Step) -> Replay:
+    """Writes one row: every field [B, ...]; `row` holds the same fields as the storage."""
+    slot = replay.pos % replay.data.obs.shape[0]
+    write = lambda v, r: jax.lax.dynamic_update_index_in_dim(v, r.astype(v.dtype), slot, 0)
+    return Replay(data=jax.tree.map(write, replay.data, row), pos=replay.pos + 1)
 
 
 def size(replay: Replay) -> jax.Array:
     """Rows currently held per env."""
-    slots = next(iter(replay.data.values())).shape[0]
-    return jnp.minimum(replay.pos, slots)
+    return jnp.minimum(replay.pos, replay.data.obs.shape[0])
 
 
 def sample_index(replay: Replay, key, batch: int, length: int) -> tuple[jax.Array, jax.Array]:
     """Uniform windows as indices: slots t [batch, length] and envs [batch] (needs size >= length)."""
-    slots, num_envs = next(iter(replay.data.values())).shape[:2]
+    slots, num_envs = replay.data.obs.shape[:2]
     k_env, k_start = jax.random.split(key)
     env = jax.random.randint(k_env, (batch,), 0, num_envs)
     n = size(replay)
@@ -124,13 +138,13 @@ def sample_index(replay: Replay, key, batch: int, length: int) -> tuple[jax.Arra
     return t, env
 
 
-def gather(replay: Replay, t, env) -> dict:
-    """The rows of `sample_index`: field -> [batch, length, ...]."""
-    return {k: v[t, env[:, None]] for k, v in replay.data.items()}
+def gather(replay: Replay, t, env) -> Step:
+    """The rows of `sample_index`: Step [batch, length, ...]."""
+    return jax.tree.map(lambda v: v[t, env[:, None]], replay.data)
 
 
-def sample(replay: Replay, key, batch: int, length: int) -> dict:
-    """Uniform windows: returns field -> [batch, length, ...] (needs size(replay) >= length)."""
+def sample(replay: Replay, key, batch: int, length: int) -> Step:
+    """Uniform windows: Step [batch, length, ...] (needs size(replay) >= length)."""
     return gather(replay, *sample_index(replay, key, batch, length))
 
 
@@ -140,7 +154,10 @@ def write_latents(replay: Replay, t, env, deter, stoch_idx) -> Replay:
     stoch_idx [batch, length, S]. The window's first row keeps what it had; rows no longer in the
     buffer cannot occur (windows never cross the write pointer)."""
     rows, cols = t[:, 1:], jnp.broadcast_to(env[:, None], t[:, 1:].shape)
-    data = dict(replay.data)
-    data["belief_deter"] = data["belief_deter"].at[rows, cols].set(deter[:, :-1].astype(jnp.bfloat16))
-    data["belief_stoch"] = data["belief_stoch"].at[rows, cols].set(stoch_idx[:, :-1].astype(jnp.uint8))
-    return replay.replace(data=data)
+    d = replay.data
+    return replay.replace(
+        data=d.replace(
+            belief_deter=d.belief_deter.at[rows, cols].set(deter[:, :-1].astype(jnp.bfloat16)),
+            belief_stoch=d.belief_stoch.at[rows, cols].set(stoch_idx[:, :-1].astype(jnp.uint8)),
+        )
+    )

@@ -200,31 +200,31 @@ def stored_belief(cfg: WorldModelConfig, deter, stoch_idx) -> Belief:
 def world_model_loss(model: WorldModel, params, batch, key):
     """ELBO terms on a batch of sequences (batch-major in, time-major inside).
 
-    batch: obs uint8 [B, T, H, W, 3], action [B, T, A] (action taken before obs t),
-    reward [B, T] (received on arriving at obs t), cont [B, T] (1 - terminal), is_first [B, T];
-    optionally belief_deter [B, T, D] and belief_stoch [B, T, S] (the posterior before obs t, as the
-    replay stores it): the window then starts from the stored belief of its first row instead of a
-    zero belief (the reference's warm windows; a window starting an episode is reset either way).
+    batch: replay.Step [B, T, ...] (obs, the action taken before obs t, the reward received on
+    arriving at it, cont, is_first). With its stored beliefs (belief_deter [B, T, D], belief_stoch
+    [B, T, S]: the posterior before obs t) the window starts from its first row's stored belief
+    instead of a zero belief (the reference's warm windows; a window starting an episode is reset
+    either way).
     Returns (scalar loss, (metrics dict, posteriors Belief [T, B])).
     """
     cfg = model.cfg
     two_hot = TwoHot(cfg.num_bins, cfg.bin_limit)
     tm = lambda x: jnp.swapaxes(x, 0, 1)
-    obs = tm(batch["obs"])
+    obs = tm(batch.obs)
     embeds = model.apply(params, obs, method=WorldModel.embed)
     (b,) = obs.shape[1:2]
-    if "belief_deter" in batch:
-        belief0 = stored_belief(cfg, batch["belief_deter"][:, 0], batch["belief_stoch"][:, 0])
+    if batch.belief_deter is not None:
+        belief0 = stored_belief(cfg, batch.belief_deter[:, 0], batch.belief_stoch[:, 0])
     else:
         belief0 = initial_belief(cfg, (b,))
-    posts, priors = observe(model, params, embeds, tm(batch["action"]), tm(batch["is_first"]), belief0, key)
+    posts, priors = observe(model, params, embeds, tm(batch.action), tm(batch.is_first), belief0, key)
     feat = features(posts)
     recon = model.apply(params, feat, method=WorldModel.decode)
     target = obs.astype(jnp.float32) / 255.0 - 0.5
     recon_loss = jnp.sum((recon - target) ** 2, axis=(-3, -2, -1))
-    reward_loss = two_hot.loss(model.apply(params, feat, method=WorldModel.reward_logits), tm(batch["reward"]))
+    reward_loss = two_hot.loss(model.apply(params, feat, method=WorldModel.reward_logits), tm(batch.reward))
     cont_logit = model.apply(params, feat, method=WorldModel.cont_logit)
-    cont = tm(batch["cont"])
+    cont = tm(batch.cont)
     cont_loss = optax.sigmoid_binary_cross_entropy(cont_logit, cont)
     sg = jax.lax.stop_gradient
     kl_dyn = kl_categorical(cfg, sg(posts.logits), priors.logits)

@@ -83,15 +83,15 @@ def test_critic_loss_is_the_reference_sum_of_two_cross_entropies():
 
 def _batch(key, b=2, t=5):
     k1, k2, k3, k4 = jax.random.split(key, 4)
-    return {
-        "obs": jax.random.randint(k1, (b, t, 64, 64, 3), 0, 255).astype(jnp.uint8),
-        "action": jax.random.uniform(k2, (b, t, 2), minval=-1, maxval=1),
-        "reward": jnp.zeros((b, t)),
-        "cont": jnp.ones((b, t)),
-        "is_first": jnp.zeros((b, t), bool).at[1, 0].set(True),  # window 1 starts an episode
-        "belief_deter": jax.random.normal(k3, (b, t, TINY.deter)).astype(jnp.bfloat16),
-        "belief_stoch": jax.random.randint(k4, (b, t, TINY.stoch), 0, TINY.classes).astype(jnp.uint8),
-    }
+    return RB.Step(
+        obs=jax.random.randint(k1, (b, t, 64, 64, 3), 0, 255).astype(jnp.uint8),
+        action=jax.random.uniform(k2, (b, t, 2), minval=-1, maxval=1),
+        reward=jnp.zeros((b, t)),
+        cont=jnp.ones((b, t)),
+        is_first=jnp.zeros((b, t), bool).at[1, 0].set(True),  # window 1 starts an episode
+        belief_deter=jax.random.normal(k3, (b, t, TINY.deter)).astype(jnp.bfloat16),
+        belief_stoch=jax.random.randint(k4, (b, t, TINY.stoch), 0, TINY.classes).astype(jnp.uint8),
+    )
 
 
 def test_a_window_starting_mid_episode_starts_from_the_stored_belief():
@@ -99,13 +99,13 @@ def test_a_window_starting_mid_episode_starts_from_the_stored_belief():
     batch = _batch(jax.random.PRNGKey(1))
     key = jax.random.PRNGKey(2)
     _, (_, posts) = world_model_loss(model, params, batch, key)
-    cold = {k: v for k, v in batch.items() if not k.startswith("belief_")}
+    cold = batch.replace(belief_deter=None, belief_stoch=None)
     _, (_, posts_cold) = world_model_loss(model, params, cold, key)
     # Window 0 (mid-episode): its first step is the posterior after the stored belief.
-    stored = stored_belief(TINY, batch["belief_deter"][:, 0], batch["belief_stoch"][:, 0])
-    emb = model.apply(params, batch["obs"][:, 0], method=WorldModel.embed)
+    stored = stored_belief(TINY, batch.belief_deter[:, 0], batch.belief_stoch[:, 0])
+    emb = model.apply(params, batch.obs[:, 0], method=WorldModel.embed)
     k0 = jax.random.split(key, 5)[0]  # observe's key for step 0
-    expect, _ = model.apply(params, stored, batch["action"][:, 0], emb, k0, method=WorldModel.obs_step)
+    expect, _ = model.apply(params, stored, batch.action[:, 0], emb, k0, method=WorldModel.obs_step)
     np.testing.assert_allclose(np.asarray(posts.deter[0, 0]), np.asarray(expect.deter[0]), atol=1e-5)
     assert not np.allclose(np.asarray(posts.deter[0, 0]), np.asarray(posts_cold.deter[0, 0]), atol=1e-3)
     # Window 1 starts an episode: the stored belief is ignored, as a reset should.
@@ -117,8 +117,7 @@ def test_a_window_starting_mid_episode_starts_from_the_stored_belief():
 def test_write_latents_puts_each_posterior_before_the_next_row():
     rb = RB.create(4 * 10, 4, (64, 64, 3), 2, latent=(TINY.deter, TINY.stoch))
     for i in range(10):
-        row = {k: jnp.zeros(v.shape[1:], v.dtype) for k, v in rb.data.items()}
-        row["reward"] = jnp.full((4,), float(i))
+        row = jax.tree.map(lambda v: jnp.zeros(v.shape[1:], v.dtype), rb.data).replace(reward=jnp.full((4,), float(i)))
         rb = RB.add(rb, row)
     # Three non-overlapping windows (rows a window shares with another get either's posterior).
     t, env = jnp.asarray([[0, 1, 2, 3, 4], [5, 6, 7, 8, 9], [3, 4, 5, 6, 7]]), jnp.asarray([1, 1, 2])
@@ -128,8 +127,8 @@ def test_write_latents_puts_each_posterior_before_the_next_row():
     stoch = (jnp.arange(3 * 5 * TINY.stoch).reshape(3, 5, TINY.stoch) % TINY.classes).astype(jnp.uint8)
     out = RB.write_latents(rb, t, env, deter, stoch)
     t, env = np.asarray(t), np.asarray(env)
-    got_d = np.asarray(out.data["belief_deter"], np.float32)
-    got_s = np.asarray(out.data["belief_stoch"])
+    got_d = np.asarray(out.data.belief_deter, np.float32)
+    got_s = np.asarray(out.data.belief_stoch)
     for i in range(3):
         for j in range(4):  # row t+1 holds the posterior after row t
             np.testing.assert_allclose(got_d[t[i, j + 1], env[i]], np.asarray(deter[i, j]), rtol=1e-2)

@@ -104,9 +104,8 @@ def test_nonfinite_update_is_skipped_and_counted(cache_env, placement):
     carry, _ = chunk(carry)  # fills 25 rows per env (>= seq_len 16), trains on the last steps
     before = jax.tree.map(np.asarray, carry.agent.params)
     # Poison every stored reward: every sampled batch now has a NaN reward target.
-    data = dict(carry.replay.data)
-    data["reward"] = jnp.full_like(data["reward"], jnp.nan)
-    carry = carry.replace(replay=carry.replay.replace(data=data))
+    data = carry.replay.data
+    carry = carry.replace(replay=carry.replay.replace(data=data.replace(reward=jnp.full_like(data.reward, jnp.nan))))
     skipped0 = int(carry.agent.skipped)
     carry, summary = chunk(carry)
     assert int(carry.agent.skipped) > skipped0
@@ -291,7 +290,7 @@ def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_en
     assert moved(carry.agent.params["wm"], wm_before) > 0
     assert moved(carry.agent.params["actor"], actor_before) == 0.0  # world model only
     # Acting (20 steps after the seed phase) stored non-zero beliefs; the updates rewrote their rows.
-    assert float(jnp.abs(carry.replay.data["belief_deter"].astype(jnp.float32)).max()) > 0
+    assert float(jnp.abs(carry.replay.data.belief_deter.astype(jnp.float32)).max()) > 0
 
 
 def test_metrics_lines_are_strict_json_and_imports_print_nothing(tmp_path, cache_env):

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from elvis_mjx import actor_critic as AC
+from elvis_mjx import replay as RB
 from elvis_mjx.agents.elvis import OptimConfig, make_learner
 from elvis_mjx.rssm import WorldModelConfig, features, init_world_model, initial_belief, observe, world_model_loss
 
@@ -16,26 +17,26 @@ TINY_AC = AC.ActorCriticConfig(horizon=5, critics=3, hidden=32, layers=1)
 
 def random_batch(key, b=3, t=6, a=2):
     k1, k2, k3 = jax.random.split(key, 3)
-    return {
-        "obs": jax.random.randint(k1, (b, t, 64, 64, 3), 0, 255).astype(jnp.uint8),
-        "action": jax.random.uniform(k2, (b, t, a), minval=-1, maxval=1),
-        "reward": jax.random.normal(k3, (b, t)),
-        "cont": jnp.ones((b, t)),
-        "is_first": jnp.zeros((b, t), bool).at[:, 0].set(True).at[1, 3].set(True),
-    }
+    return RB.Step(
+        obs=jax.random.randint(k1, (b, t, 64, 64, 3), 0, 255).astype(jnp.uint8),
+        action=jax.random.uniform(k2, (b, t, a), minval=-1, maxval=1),
+        reward=jax.random.normal(k3, (b, t)),
+        cont=jnp.ones((b, t)),
+        is_first=jnp.zeros((b, t), bool).at[:, 0].set(True).at[1, 3].set(True),
+    )
 
 
 def test_observe_shapes_and_episode_start_resets():
     model, params = init_world_model(TINY, jax.random.PRNGKey(0))
     batch = random_batch(jax.random.PRNGKey(1))
     tm = lambda x: jnp.swapaxes(x, 0, 1)
-    emb = model.apply(params, tm(batch["obs"]), method=model.embed)
+    emb = model.apply(params, tm(batch.obs), method=model.embed)
     posts, priors = observe(
         model,
         params,
         emb,
-        tm(batch["action"]),
-        tm(batch["is_first"]),
+        tm(batch.action),
+        tm(batch.is_first),
         initial_belief(TINY, (3,)),
         jax.random.PRNGKey(2),
     )
@@ -62,7 +63,7 @@ def test_nan_batch_is_skipped_and_counted():
     agent = make_learner(TINY, TINY_AC, OptimConfig())
     state = agent.init(jax.random.PRNGKey(0))
     batch = random_batch(jax.random.PRNGKey(1))
-    batch["reward"] = batch["reward"].at[0, 2].set(jnp.nan)
+    batch = batch.replace(reward=batch.reward.at[0, 2].set(jnp.nan))
     new_state, metrics, _ = jax.jit(agent.update)(state, batch, jax.random.PRNGKey(2))
     assert int(new_state.skipped) == 1 and int(new_state.updates) == 0
     assert float(metrics["train/update_skipped"]) == 1.0
@@ -140,13 +141,13 @@ def test_world_model_learns_pixel_episodes():
     # Replay layout: at index t the obs, the action taken before it and the reward on arriving.
     prev_a = jnp.concatenate([jnp.zeros_like(act[:1]), act[:-1]], 0)
     prev_r = jnp.concatenate([jnp.zeros_like(rew[:1]), rew[:-1]], 0)
-    batch = {
-        "obs": bm(obs),
-        "action": bm(prev_a),
-        "reward": bm(prev_r),
-        "cont": jnp.ones((n_env, t_len)),
-        "is_first": jnp.zeros((n_env, t_len), bool).at[:, 0].set(True),
-    }
+    batch = RB.Step(
+        obs=bm(obs),
+        action=bm(prev_a),
+        reward=bm(prev_r),
+        cont=jnp.ones((n_env, t_len)),
+        is_first=jnp.zeros((n_env, t_len), bool).at[:, 0].set(True),
+    )
     cfg = dataclasses.replace(TINY, action_size=1, deter=64, stoch=8, classes=8, hidden=64, depth=8, num_bins=63)
     model, params = init_world_model(cfg, jax.random.PRNGKey(1))
     opt = optax.adam(3e-3)

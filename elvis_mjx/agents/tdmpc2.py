@@ -202,20 +202,20 @@ def stack_frames(obs, is_first, frames: int):
     return jnp.stack(out, 1)
 
 
-def windows(batch: dict, cfg: TDMPC2Config):
-    """A replay batch (sequences of cfg.seq_len, see rssm.world_model_loss for the layout) ->
+def windows(batch, cfg: TDMPC2Config):
+    """A replay batch (replay.Step [B, cfg.seq_len, ...]) ->
     time-major training window: obs [H+1, B, 64, 64, 3F], action [H, B, A], reward [H, B],
     cont [H, B], valid [H, B] (0 from the first transition that crosses an episode start)."""
     f = cfg.frames
-    obs = stack_frames(batch["obs"], batch["is_first"], f)  # [B, H+1, ...]
-    first = batch["is_first"][:, f:]  # transition t lands on frame f - 1 + t + 1
+    obs = stack_frames(batch.obs, batch.is_first, f)  # [B, H+1, ...]
+    first = batch.is_first[:, f:]  # transition t lands on frame f - 1 + t + 1
     valid = jnp.cumprod(1.0 - first.astype(jnp.float32), axis=1)
     tm = lambda x: jnp.swapaxes(x, 0, 1)
     return {
         "obs": tm(obs),
-        "action": tm(batch["action"][:, f:]),
-        "reward": tm(batch["reward"][:, f:]),
-        "cont": tm(batch["cont"][:, f:]),
+        "action": tm(batch.action[:, f:]),
+        "reward": tm(batch.reward[:, f:]),
+        "cont": tm(batch.cont[:, f:]),
         "valid": tm(valid),
     }
 
