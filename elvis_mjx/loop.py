@@ -24,18 +24,17 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
-from jax.sharding import Mesh, NamedSharding
-from jax.sharding import PartitionSpec as PS
+from jax.sharding import Mesh
 
 import tasks
 from elvis_mjx import agents
 from elvis_mjx import replay as RB
 from elvis_mjx.agents.base import Agent, AgentState
 from elvis_mjx.config import Config
+from elvis_mjx.placement import make_mesh, make_shard
 from elvis_mjx.rollout import make_evaluate
-from elvis_mjx.updates import make_updates
+from elvis_mjx.updates import Updates, make_updates
 from tasks.base import EnvState
 from tasks.batched import BatchedEnv
 
@@ -72,19 +71,6 @@ class Trainer:
     note_eval: Callable  # (carry, eval mean return) -> carry: what the agent learns from an eval
 
 
-def _env_sharding(mesh: Mesh, tree, axis: int):
-    """NamedSharding per leaf: split the env axis `axis` over the mesh's 'data' axis."""
-
-    def spec(x):
-        if not hasattr(x, "ndim") or x.ndim <= axis:
-            return NamedSharding(mesh, PS())
-        parts = [None] * x.ndim
-        parts[axis] = "data"
-        return NamedSharding(mesh, PS(*parts))
-
-    return jax.tree.map(spec, tree)
-
-
 def make_task(cfg: Config) -> tasks.Task:
     """The run's task: the config's action repeat and frame dropout; its episode length if set."""
     overrides = dict(action_repeat=cfg.action_repeat, frame_dropout=cfg.frame_dropout)
@@ -93,37 +79,10 @@ def make_task(cfg: Config) -> tasks.Task:
     return tasks.make(cfg.task, **overrides)
 
 
-def make_trainer(cfg: Config, devices=None) -> Trainer:
-    devices = devices or jax.local_devices()
-    if cfg.num_envs % len(devices):
-        raise ValueError(f"num_envs={cfg.num_envs} is not divisible by the {len(devices)} local devices")
-    mesh = Mesh(np.asarray(devices), ("data",))
-    task = make_task(cfg)
-    if task.config.obs_type != "pixels":
-        raise ValueError("training needs pixel observations")
-    env = BatchedEnv(task, cfg.num_envs)
-    eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
-    agent = agents.make(cfg, task)
-    seq_len, n_pretrain = agent.seq_len, cfg.pretrain_update_count
-    host_updates = cfg.update_placement == "host" or (cfg.update_placement == "auto" and devices[0].platform == "cpu")
-    new_replay = lambda capacity: RB.create(
-        capacity, cfg.num_envs, task.observation_shape, task.action_size, agent.latent
-    )
-    nbytes = RB.check_fits(cfg.replay_capacity, cfg.num_envs, task.observation_shape, task.action_size, agent.latent)
-    updates = make_updates(cfg, agent, jax.eval_shape(lambda: new_replay(cfg.num_envs * (seq_len + 1))))
-
-    def init(key) -> TrainCarry:
-        k_env, k_agent, key = jax.random.split(key, 3)
-        return TrainCarry(
-            env=env.reset(k_env),
-            act=agent.init_act_state(cfg.num_envs),
-            replay=new_replay(cfg.replay_capacity),
-            agent=agent.init(k_agent),
-            key=key,
-            env_steps=jnp.int32(0),
-            loop_steps=jnp.int32(0),
-            pretrained=jnp.bool_(n_pretrain == 0),
-        )
+def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, host_updates: bool) -> Callable:
+    """chunk(carry) -> (carry, summary): `cfg.chunk_steps` loop steps in one `lax.scan`; with
+    host updates the update phases due are only counted (run_chunk runs them after the scan)."""
+    seq_len, n_pretrain, action_size = agent.seq_len, cfg.pretrain_update_count, env.action_size
 
     def loop_step(carry: TrainCarry, _):
         key, k_act, k_upd, k_pre = jax.random.split(carry.key, 4)
@@ -149,7 +108,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         )
 
         def random_act(_):
-            a = jax.random.uniform(k_act, (cfg.num_envs, task.action_size), minval=-1.0, maxval=1.0)
+            a = jax.random.uniform(k_act, (cfg.num_envs, action_size), minval=-1.0, maxval=1.0)
             return a, carry.act.replace(prev_action=a)
 
         def policy_act(_):
@@ -207,23 +166,12 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         summary["train/nonfinite_env_resets"] = jnp.sum(carry.env.metrics["nonfinite"])
         return carry, summary
 
-    def shard(carry: TrainCarry) -> TrainCarry:
-        """Places the carry on the mesh: env axes split over devices, the rest replicated."""
-        rep = NamedSharding(mesh, PS())
-        shardings = TrainCarry(
-            env=_env_sharding(mesh, carry.env, 0),
-            act=_env_sharding(mesh, carry.act, 0),
-            replay=RB.Replay(data=_env_sharding(mesh, carry.replay.data, 1), pos=rep),
-            agent=jax.tree.map(lambda _: rep, carry.agent),
-            key=rep,
-            env_steps=rep,
-            loop_steps=rep,
-            pretrained=rep,
-        )
-        # A jitted identity with out_shardings gives every leaf its own fresh buffer; device_put
-        # would keep leaves that alias one buffer (e.g. shared zeros), which donation rejects.
-        return jax.jit(lambda c: jax.tree.map(jnp.copy, c), out_shardings=shardings)(carry)
+    return chunk
 
+
+def make_run_chunk(cfg: Config, chunk: Callable, updates: Updates, host_updates: bool) -> Callable:
+    """run_chunk(carry) -> (carry, summary floats): the jitted chunk (donating its carry), then,
+    with host updates, the update phases that fell due in it as top-level jitted updates."""
     chunk_jit = jax.jit(chunk, donate_argnums=0)
     update_jit = jax.jit(updates.once, donate_argnums=(0, 1))
 
@@ -243,6 +191,39 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
             summary["train/updates_skipped_total"] = carry.agent.skipped.astype(jnp.float32)
         return carry, jax.tree.map(float, summary)
 
+    return run_chunk
+
+
+def make_trainer(cfg: Config, devices=None) -> Trainer:
+    devices = devices or jax.local_devices()
+    mesh = make_mesh(devices, cfg.num_envs)
+    task = make_task(cfg)
+    if task.config.obs_type != "pixels":
+        raise ValueError("training needs pixel observations")
+    env = BatchedEnv(task, cfg.num_envs)
+    eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
+    agent = agents.make(cfg, task)
+    seq_len, n_pretrain = agent.seq_len, cfg.pretrain_update_count
+    host_updates = cfg.update_placement == "host" or (cfg.update_placement == "auto" and devices[0].platform == "cpu")
+    layout = (cfg.num_envs, task.observation_shape, task.action_size, agent.latent)  # of the replay
+    new_replay = lambda capacity: RB.create(capacity, *layout)
+    nbytes = RB.check_fits(cfg.replay_capacity, *layout)
+    updates = make_updates(cfg, agent, jax.eval_shape(lambda: new_replay(cfg.num_envs * (seq_len + 1))))
+
+    def init(key) -> TrainCarry:
+        k_env, k_agent, key = jax.random.split(key, 3)
+        return TrainCarry(
+            env=env.reset(k_env),
+            act=agent.init_act_state(cfg.num_envs),
+            replay=new_replay(cfg.replay_capacity),
+            agent=agent.init(k_agent),
+            key=key,
+            env_steps=jnp.int32(0),
+            loop_steps=jnp.int32(0),
+            pretrained=jnp.bool_(n_pretrain == 0),
+        )
+
+    chunk = make_chunk(cfg, agent, env, updates, host_updates)
     evaluate = make_evaluate(agent, eval_env, task, task.episode_length, cfg.eval_episodes)
     return Trainer(
         cfg=cfg,
@@ -251,12 +232,12 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         init=init,
         chunk=chunk,
         evaluate=lambda carry, key: evaluate(carry.agent, key),
-        shard=shard,
+        shard=make_shard(mesh),
         replay_bytes=nbytes,
         env=env,
         agent=agent,
         update=updates.once,
         host_updates=host_updates,
-        run_chunk=run_chunk,
+        run_chunk=make_run_chunk(cfg, chunk, updates, host_updates),
         note_eval=lambda carry, mean_return: carry.replace(agent=agent.note_eval(carry.agent, mean_return)),
     )
