@@ -23,7 +23,7 @@ import jax.numpy as jnp  # noqa: E402
 from bench.common import print_table, save, timed  # noqa: E402
 from bench.flops import matmul_flops  # noqa: E402
 from elvis_mjx import replay as RB  # noqa: E402
-from elvis_mjx.agents.elvis import make_learner, model_configs  # noqa: E402
+from elvis_mjx.agents.learner import make_learner, model_configs  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 
 

@@ -22,8 +22,8 @@ import jax.numpy as jnp  # noqa: E402
 
 from bench.common import print_table, save, timed  # noqa: E402
 from bench.flops import matmul_flops  # noqa: E402
-from elvis_mjx.agents.elvis import make_learner, model_configs  # noqa: E402
-from elvis_mjx.agents.elvis_policy import act, init_act_state  # noqa: E402
+from elvis_mjx.agents.learner import make_learner, model_configs  # noqa: E402
+from elvis_mjx.agents.policy import act, init_act_state  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 
 # Dense peak FLOP/s by device kind (vendor datasheets; TF32 tensor-core rate for float32 matmuls).

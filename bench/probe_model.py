@@ -23,7 +23,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench.common import restore_run  # noqa: E402
-from elvis_mjx.agents.elvis_policy import make_world_model_score  # noqa: E402
+from elvis_mjx.agents.policy import make_world_model_score  # noqa: E402
 from elvis_mjx.rssm import WorldModel, features, imagine_actions, initial_belief  # noqa: E402
 
 

@@ -58,7 +58,7 @@ class Config:
     updates_per_train: int = _f(1, "gradient updates per update phase")
     update_placement: str = _f(
         "auto",
-        "where update phases run: scan (inside the chunk's lax.scan, as DESIGN.md's data flow) | host "
+        "where update phases run: scan (inside the chunk's lax.scan, as docs/DESIGN.md, Data flow) | host "
         "(the chunk's due updates as top-level jitted calls right after it; XLA:CPU runs an update ~3x "
         "slower inside lax.scan) | auto (host on CPU, scan on GPU/TPU)",
     )

@@ -1,4 +1,4 @@
-"""The Task contract shared by every batched MJX task (DESIGN.md, Contracts: Tasks).
+"""The Task contract shared by every batched MJX task (docs/DESIGN.md, Contracts).
 
 A `Task` is one environment: `reset(key)` and `step(state, action)` are pure functions of one env
 and are meant to be wrapped in `jax.vmap` / `jax.jit` (see `tasks.batched.BatchedEnv`).

@@ -144,8 +144,8 @@ def test_write_latents_puts_each_posterior_before_the_next_row():
 
 def test_planner_uncertainty_bonus_adds_the_depth_weighted_gate_signal():
     """Training-time optimism (reference unc_beta, gamma_depth): score + b Σ_t 0.97^t norm_t."""
-    from elvis_mjx.agents.elvis import OptimConfig, make_learner
-    from elvis_mjx.agents.elvis_policy import make_world_model_score
+    from elvis_mjx.agents.learner import OptimConfig, make_learner
+    from elvis_mjx.agents.policy import make_world_model_score
     from elvis_mjx.rssm import features, imagine_actions
 
     agent = make_learner(TINY, TINY_AC, OptimConfig())
@@ -169,7 +169,7 @@ def test_planner_uncertainty_bonus_adds_the_depth_weighted_gate_signal():
 
 def test_scan_unroll_changes_no_number():
     """--scan-unroll only changes the loop structure: the same update, the same metrics."""
-    from elvis_mjx.agents.elvis import OptimConfig, make_learner
+    from elvis_mjx.agents.learner import OptimConfig, make_learner
 
     outs = []
     for unroll in (1, 3):

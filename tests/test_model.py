@@ -8,7 +8,7 @@ import numpy as np
 
 from elvis_mjx import actor_critic as AC
 from elvis_mjx import replay as RB
-from elvis_mjx.agents.elvis import OptimConfig, make_learner
+from elvis_mjx.agents.learner import OptimConfig, make_learner
 from elvis_mjx.rssm import WorldModelConfig, features, init_world_model, initial_belief, observe, world_model_loss
 
 TINY = WorldModelConfig(action_size=2, deter=32, stoch=4, classes=4, hidden=32, depth=4, num_bins=31)

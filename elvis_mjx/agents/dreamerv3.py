@@ -1,4 +1,4 @@
-"""DreamerV3 as this pipeline runs it: ELVIS's world model and learner without ELVIS's additions.
+"""DreamerV3 as this pipeline runs it: the RSSM learner ELVIS shares, without ELVIS's additions.
 
 One critic (no ensemble), a fixed λ (no UCB gate), and acting with the actor alone (no planner).
 DreamerV3's own optimiser, entropy, discount and KL settings are its config block
@@ -7,10 +7,10 @@ DreamerV3's own optimiser, entropy, discount and KL settings are its config bloc
 
 from __future__ import annotations
 
-from elvis_mjx.agents import elvis
+from elvis_mjx.agents import learner
 from elvis_mjx.agents.base import Agent
 from elvis_mjx.config import Config
 
 
 def make(cfg: Config, task) -> Agent:
-    return elvis.build(cfg, task, ac_changes=dict(critics=1, lambda_mode="fixed"), use_planner=False)
+    return learner.build(cfg, task, ac_changes=dict(critics=1, lambda_mode="fixed"), use_planner=False)

@@ -1,0 +1,257 @@
+"""The RSSM learner shared by ELVIS and DreamerV3, and the agent it makes with its acting.
+
+World model, actor and critics (one or an ensemble, λ fixed or UCB-gated) learn together in one
+jittable update; acting is `policy` (posterior update, then GMM-MPPI or the actor alone).
+`build(cfg, task, ...)` makes the loop's Agent from the run's config; `agents.elvis` and
+`agents.dreamerv3` are the two settings of it.
+
+    learner = make_learner(wm_cfg, ac_cfg, opt_cfg)
+    state = learner.init(key)
+    state, metrics, posts = learner.update(state, batch, key)    # batch: replay.Step [B, T]
+    state, metrics, posts = learner.pretrain(state, batch, key)  # the world model alone
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from elvis_mjx import actor_critic as AC
+from elvis_mjx import planner as P
+from elvis_mjx import returns as R
+from elvis_mjx.agents import policy
+from elvis_mjx.agents.base import Agent, AgentState, guarded_step, to_uint8
+from elvis_mjx.config import Config
+from elvis_mjx.rssm import (
+    Belief,
+    WorldModel,
+    WorldModelConfig,
+    features,
+    imagine_actions,
+    init_world_model,
+    world_model_loss,
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimConfig:
+    wm_lr: float = 1e-4
+    actor_lr: float = 3e-5
+    critic_lr: float = 3e-5
+    wm_clip: float = 10.0  # global-norm gradient clipping (reference grad_clip_norm, each part its own)
+    ac_clip: float = 10.0
+    eps: float = 1e-8
+    actor_eps: float = 1e-5  # the reference's actor Adam epsilon
+
+
+@dataclasses.dataclass(frozen=True)
+class Learner:
+    nets: AC.Nets
+    optims: dict
+    init: Callable  # key -> AgentState
+    update: Callable  # (state, batch, key) -> (state, metrics, posteriors Belief [T, B])
+    pretrain: Callable  # the same for the world model alone (seed pretraining)
+
+
+def make_learner(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig, opt_cfg: OptimConfig) -> Learner:
+    nets = AC.make_nets(wm_cfg, ac_cfg)
+    optims = {
+        "wm": optax.chain(optax.clip_by_global_norm(opt_cfg.wm_clip), optax.adam(opt_cfg.wm_lr, eps=opt_cfg.eps)),
+        "actor": optax.chain(
+            optax.clip_by_global_norm(opt_cfg.ac_clip),
+            optax.adam(opt_cfg.actor_lr, eps=opt_cfg.actor_eps),
+        ),
+        "critic": optax.chain(
+            optax.clip_by_global_norm(opt_cfg.ac_clip),
+            optax.adam(opt_cfg.critic_lr, eps=opt_cfg.eps),
+        ),
+    }
+
+    def init(key) -> AgentState:
+        k_wm, k_a, k_c = jax.random.split(key, 3)
+        _, wm_params = init_world_model(wm_cfg, k_wm)
+        feat = jnp.zeros((1, wm_cfg.feat_size))
+        actor_params = nets.actor.init(k_a, feat)
+        critic_params = nets.critics.init(k_c, feat)
+        params = {
+            "wm": wm_params,
+            "actor": actor_params,
+            "critic": critic_params,
+            "slow_critic": jax.tree.map(jnp.copy, critic_params),  # own buffers (donation)
+        }
+        opt = {k: optims[k].init(params[k]) for k in optims}
+        return AgentState(params, opt, AC.ACNorms.create(), jnp.int32(0), jnp.int32(0))
+
+    def step(state: AgentState, batch: dict, key, train_ac: bool):
+        k_wm, k_ac, k_c = jax.random.split(key, 3)
+        params = state.params
+
+        (wm_loss, (wm_metrics, posts)), wm_grads = jax.value_and_grad(
+            lambda p: world_model_loss(nets.wm, p, batch, k_wm), has_aux=True
+        )(params["wm"])
+        # Imagination starts from every posterior state of the batch (flattened to N = T * B).
+        start = jax.tree.map(lambda x: jax.lax.stop_gradient(x.reshape((-1,) + x.shape[2:])), posts)
+        start = Belief(start.deter, start.stoch, start.logits)
+        # The λ gate's running scales follow the critics on these real states (reference order:
+        # before the imagined returns that they normalise).
+        lam = R.update_lambda_scales(
+            state.norms.lam,
+            AC.critic_values(nets, params["critic"], features(start)),
+            ac_cfg.ucb_beta,
+            ac_cfg.norm_rate,
+        )
+        norms = state.norms.replace(lam=lam)
+        grads = {"wm": wm_grads}
+        loss = wm_loss
+        metrics = dict(wm_metrics)
+        if train_ac:
+            (a_loss, aux), a_grads = jax.value_and_grad(
+                lambda ap: AC.actor_loss(nets, ap, params, start, norms, k_ac), has_aux=True
+            )(params["actor"])
+            (c_loss, c_metrics), c_grads = jax.value_and_grad(
+                lambda cp: AC.critic_loss(
+                    nets, cp, params["slow_critic"], aux["feats"], aux["ret"], aux["weight"], k_c
+                ),
+                has_aux=True,
+            )(params["critic"])
+            grads.update(actor=a_grads, critic=c_grads)
+            loss = loss + a_loss + c_loss
+            norms = norms.replace(ret=aux["ret_scale"])
+            metrics.update(aux["metrics"], **c_metrics)
+        new_params, new_opt = dict(params), dict(state.opt)
+        for k in grads:
+            upd, new_opt[k] = optims[k].update(grads[k], state.opt[k], params[k])
+            new_params[k] = optax.apply_updates(params[k], upd)
+        if train_ac:
+            rate = ac_cfg.slow_critic_rate
+            new_params["slow_critic"] = jax.tree.map(
+                lambda s, c: (1 - rate) * s + rate * c, params["slow_critic"], new_params["critic"]
+            )
+        new_state, finite = guarded_step(state, grads, loss, new_params, new_opt, norms)
+        metrics["train/update_skipped"] = (~finite).astype(jnp.float32)
+        metrics["train/grad_norm_wm"] = optax.tree.norm(wm_grads)
+        metrics["train/lambda_scale"] = jnp.where(lam.ucb_on, lam.ucb.value, lam.spread.value)
+        return new_state, metrics, jax.lax.stop_gradient(posts)
+
+    def update(state: AgentState, batch: dict, key):
+        """World model, actor and critics: (state, metrics, posteriors Belief [T, B])."""
+        return step(state, batch, key, True)
+
+    def pretrain(state: AgentState, batch: dict, key):
+        """The world model alone (the reference's seed pretraining): (state, metrics, posteriors)."""
+        return step(state, batch, key, False)
+
+    return Learner(nets, optims, init, update, pretrain)
+
+
+def model_configs(cfg: Config, action_size: int, episode_length: int):
+    """The run's config -> (WorldModelConfig, ActorCriticConfig, PlannerConfig, OptimConfig)."""
+    wm = WorldModelConfig(
+        action_size=action_size,
+        deter=cfg.deter,
+        stoch=cfg.stoch,
+        classes=cfg.classes,
+        hidden=cfg.hidden,
+        depth=cfg.depth,
+        num_bins=cfg.num_bins,
+        bin_limit=cfg.bin_limit,
+        dyn_scale=cfg.kl_dyn_scale,
+        dtype=cfg.dtype,
+        unroll=cfg.scan_unroll,
+    )
+    ac = AC.ActorCriticConfig(
+        horizon=cfg.imag_horizon,
+        critics=cfg.critics,
+        hidden=cfg.head_hidden,
+        discount=cfg.effective_discount(episode_length),
+        rho=cfg.rho,
+        lambda_mode=cfg.lambda_mode,
+        lambda_fixed=cfg.lambda_fixed,
+        lambda_schedule=cfg.lambda_schedule,
+        lambda_min=cfg.lambda_min,
+        lambda_max=cfg.lambda_max,
+        ucb_beta=cfg.ucb_beta,
+        actor_grad=cfg.actor_grad,
+        entropy=cfg.entropy,
+        slow_critic_rate=cfg.slow_critic_rate,
+    )
+    plan = P.PlannerConfig(
+        horizon=cfg.horizon,
+        modes=cfg.modes,
+        samples=cfg.samples,
+        iterations=cfg.iterations,
+        temperature=cfg.temperature,
+        min_std=cfg.min_std,
+        max_std=cfg.max_std,
+        elites=cfg.elites,
+        uncertainty_bonus=cfg.uncertainty_bonus,
+        policy_samples_min=cfg.policy_samples_min,
+        policy_samples_max=cfg.policy_samples_max,
+    )
+    opt = OptimConfig(
+        wm_lr=cfg.wm_lr, actor_lr=cfg.ac_lr, critic_lr=cfg.ac_lr, wm_clip=cfg.wm_clip, ac_clip=cfg.ac_clip
+    )
+    return wm, ac, plan, opt
+
+
+@dataclasses.dataclass(frozen=True)
+class Parts:
+    """ELVIS's own modules and configs (for benchmarks and probes; the loop never reads them)."""
+
+    nets: AC.Nets
+    wm_cfg: WorldModelConfig
+    ac_cfg: AC.ActorCriticConfig
+    plan_cfg: P.PlannerConfig
+    opt_cfg: OptimConfig
+
+
+def build(cfg: Config, task, ac_changes: dict | None = None, use_planner: bool | None = None) -> Agent:
+    """The agent from the run's config; `ac_changes` replace actor-critic settings and `use_planner`
+    overrides `cfg.planner` (how DreamerV3 is ELVIS without its additions)."""
+    wm_cfg, ac_cfg, plan_cfg, opt_cfg = model_configs(cfg, task.action_size, task.episode_length)
+    ac_cfg = dataclasses.replace(ac_cfg, **(ac_changes or {}))
+    learner = make_learner(wm_cfg, ac_cfg, opt_cfg)
+    nets = learner.nets
+    use_planner = cfg.planner == "gmm" if use_planner is None else use_planner
+
+    def act(st, a_st, obs, first, key, explore_std, stochastic):
+        return policy.act(
+            nets, plan_cfg, use_planner, st.params, st.norms, a_st, obs, first, key, explore_std, stochastic
+        )
+
+    def recon(st, a_st):
+        feat0 = features(jax.tree.map(lambda x: x[0], a_st.belief))
+        return to_uint8(nets.wm.apply(st.params["wm"], feat0, method=WorldModel.decode))
+
+    def imagine(st, a_st, seq, key):
+        b0 = jax.tree.map(lambda x: x[0:1], a_st.belief)
+        traj = imagine_actions(nets.wm, st.params["wm"], b0, seq[:, None], key, mode=True)
+        return to_uint8(nets.wm.apply(st.params["wm"], features(traj)[1:, 0], method=WorldModel.decode))
+
+    def note_eval(st: AgentState, mean_return) -> AgentState:
+        """The λ gate switches from the critics' relative spread to UCB once an eval's mean return
+        exceeds `ucb_after_return` (the reference's ucb_auto_ep_return), for good."""
+        lam = st.norms.lam
+        on = jnp.logical_or(lam.ucb_on, jnp.bool_(mean_return > cfg.ucb_after_return))
+        return st.replace(norms=st.norms.replace(lam=lam.replace(ucb_on=on)))
+
+    return Agent(
+        init=learner.init,
+        update=learner.update,
+        pretrain=learner.pretrain,
+        init_act_state=lambda n: policy.init_act_state(nets, plan_cfg, n),
+        act=act,
+        recon=recon,
+        imagine=imagine,
+        note_eval=note_eval,
+        batch_size=cfg.batch_size,
+        seq_len=cfg.seq_len,
+        # Each step's posterior belief is stored so that replayed windows start warm.
+        latent=(wm_cfg.deter, wm_cfg.stoch) if cfg.warm_windows else None,
+        plans=use_planner,
+        parts=Parts(nets, wm_cfg, ac_cfg, plan_cfg, opt_cfg),
+    )

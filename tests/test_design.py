@@ -1,0 +1,56 @@
+"""docs/DESIGN.md stays true: the sections the code cites exist, and the import rules it states hold."""
+
+from __future__ import annotations
+
+import ast
+import pathlib
+import re
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SOURCES = [p for d in ("elvis_mjx", "tasks", "viewer", "bench") for p in (ROOT / d).rglob("*.py")] + [ROOT / "train.py"]
+
+
+def _imports(path: pathlib.Path) -> set[str]:
+    """Every module a file imports, at the top or inside a function."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+            names |= {f"{node.module}.{a.name}" for a in node.names}
+    return names
+
+
+def test_every_cited_section_exists():
+    headings = set(re.findall(r"^## (.+)$", (ROOT / "docs" / "DESIGN.md").read_text(), re.M))
+    cited = {}
+    for path in SOURCES:
+        for section in re.findall(r"DESIGN\.md, ([A-Z][a-z]+(?: [a-z]+)*)", path.read_text()):
+            cited.setdefault(section, []).append(path.name)
+    assert cited, "no code cites docs/DESIGN.md"
+    assert set(cited) <= headings, {s: f for s, f in cited.items() if s not in headings}
+
+
+def test_tasks_import_nothing_from_the_agent_package():
+    bad = {p.name: sorted(m for m in _imports(p) if m.startswith("elvis_mjx")) for p in (ROOT / "tasks").glob("*.py")}
+    assert not {k: v for k, v in bad.items() if v}
+
+
+def test_no_agent_imports_another_agent():
+    agents = ROOT / "elvis_mjx" / "agents"
+    # ELVIS and DreamerV3 are two settings of the shared learner (learner.py, policy.py).
+    own = {"elvis": set(), "dreamerv3": set(), "tdmpc2": set()}
+    for name in own:
+        mods = _imports(agents / f"{name}.py")
+        others = {f"elvis_mjx.agents.{o}" for o in own if o != name}
+        assert not (mods & others), (name, mods & others)
+    assert not any(m.startswith("elvis_mjx.agents.learner") for m in _imports(agents / "tdmpc2.py"))
+
+
+def test_the_loop_knows_agents_only_by_their_contract():
+    mods = _imports(ROOT / "elvis_mjx" / "loop.py")
+    inside = {m for m in mods if m.startswith("elvis_mjx.agents.") and not m.startswith("elvis_mjx.agents.base")}
+    assert not inside, inside
+    assert not mods & {"elvis_mjx.actor_critic", "elvis_mjx.rssm", "elvis_mjx.planner"}
+    assert len((ROOT / "elvis_mjx" / "loop.py").read_text().splitlines()) <= 250
