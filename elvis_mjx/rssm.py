@@ -162,13 +162,9 @@ def observe(model: WorldModel, params, embeds, actions, is_first, belief0: Belie
 
     def step(belief, x):
         emb, act, first, k = x
-        keep = (~first)[..., None]
-        belief = jax.tree.map(
-            lambda v, z: jnp.where(keep.reshape(keep.shape + (1,) * (v.ndim - keep.ndim)), v, z),
-            belief,
-            initial_belief(cfg, first.shape),
-        )
-        act = jnp.where(keep, act, 0.0)
+        keep = ~first
+        belief = where_rows(keep, belief, initial_belief(cfg, first.shape))
+        act = jnp.where(keep[:, None], act, 0.0)
         post, prior = model.apply(params, belief, act, emb, k, method=WorldModel.obs_step)
         return post, (post, prior)
 
@@ -195,6 +191,12 @@ def stored_belief(cfg: WorldModelConfig, deter, stoch_idx) -> Belief:
     indices (the one-hot sample). Its logits are not stored: only deter and stoch enter a step."""
     stoch = jax.nn.one_hot(stoch_idx.astype(jnp.int32), cfg.classes, dtype=jnp.float32)
     return Belief(deter.astype(jnp.float32), stoch, jnp.zeros_like(stoch))
+
+
+def where_rows(mask, a, b):
+    """Leaf by leaf over two pytrees with a leading [B] axis: row i of `a` where mask[i] (bool [B]),
+    else row i of `b`."""
+    return jax.tree.map(lambda x, y: jnp.where(mask.reshape(mask.shape + (1,) * (x.ndim - 1)), x, y), a, b)
 
 
 def world_model_loss(model: WorldModel, params, batch, key):

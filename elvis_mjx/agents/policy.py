@@ -17,7 +17,7 @@ from flax import struct
 
 from elvis_mjx import actor_critic as AC
 from elvis_mjx import planner as P
-from elvis_mjx.rssm import Belief, WorldModel, features, imagine_actions, initial_belief
+from elvis_mjx.rssm import Belief, WorldModel, features, imagine_actions, initial_belief, where_rows
 
 
 @struct.dataclass
@@ -102,11 +102,7 @@ def act(
     """
     k_obs, k_plan = jax.random.split(key)
     keep = ~is_first
-    belief = jax.tree.map(
-        lambda v, z: jnp.where(keep.reshape(keep.shape + (1,) * (v.ndim - 1)), v, z),
-        state.belief,
-        initial_belief(nets.wm_cfg, is_first.shape),
-    )
+    belief = where_rows(keep, state.belief, initial_belief(nets.wm_cfg, is_first.shape))
     prev_action = jnp.where(keep[:, None], state.prev_action, 0.0)
     embed = nets.wm.apply(params["wm"], obs, method=WorldModel.embed)
     post, _ = nets.wm.apply(params["wm"], belief, prev_action, embed, k_obs, method=WorldModel.obs_step)
@@ -114,11 +110,7 @@ def act(
     keys = jax.random.split(k_plan, b)
     info = {}
     if use_planner:
-        pstate = jax.tree.map(
-            lambda v, z: jnp.where(keep.reshape(keep.shape + (1,) * (v.ndim - 1)), v, z),
-            state.planner,
-            P.PlannerState.create(plan_cfg, nets.wm_cfg.action_size),
-        )
+        pstate = where_rows(keep, state.planner, P.PlannerState.create(plan_cfg, nets.wm_cfg.action_size))
         n_pol = plan_cfg.policy_samples_max
 
         def plan_one(belief_i, pstate_i, key_i):
