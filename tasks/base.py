@@ -290,31 +290,7 @@ class Task:
         reward = jnp.sum(rewards).astype(jnp.float32)
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         finite &= jnp.isfinite(reward)
-        # Fall back to the previous state, with any non-finite number in it zeroed (the input itself
-        # may be the bad one): the episode ends here and BatchedEnv resets it on the next step.
-        data = keep_finite(finite, data, state.data)
-        reward = jnp.where(finite, reward, 0.0)
-        rng, k_obs = jax.random.split(state.rng)
-        obs, dropped = self.observe(data, info, k_obs)
-        step = state.step + 1
-        done = (step >= self.episode_length) | ~finite
-        metrics = {
-            "episode_return": state.metrics["episode_return"] + reward,
-            "episode_length": state.metrics["episode_length"] + 1.0,
-            "nonfinite": state.metrics["nonfinite"] + (~finite).astype(jnp.float32),
-            "dropped": dropped,
-        }
-        return state.replace(
-            data=data,
-            obs=obs,
-            reward=reward,
-            discount=jnp.float32(1.0),
-            done=done,
-            first=jnp.bool_(False),
-            step=step,
-            metrics=metrics,
-            rng=rng,
-        )
+        return finish_step(state, data, reward, finite, self.observe, self.episode_length)
 
     def state_from_physics(self, physics, key: jax.Array | None = None) -> EnvState:
         """EnvState of a dm_control suite Physics: its full mjData (so derived quantities are
@@ -391,6 +367,11 @@ class Task:
         _, _, data, _ = jax.lax.while_loop(cond, body, init)
         return data
 
+    @property
+    def control_dt(self) -> float:
+        """Seconds per control step (physics steps per control step x the physics timestep)."""
+        return float(self.mj_model.opt.timestep) * self.n_sub_steps
+
     def rollout_extras(self, data: mjx.Data) -> dict[str, jax.Array]:
         """What a rollout file keeps of each step's state (the viewer replays the pose from it)."""
         return {"qpos": data.qpos, "qvel": data.qvel}
@@ -412,6 +393,39 @@ def _finite(x):
     if jnp.issubdtype(x.dtype, jnp.floating):
         return jnp.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
     return x
+
+
+def finish_step(state: EnvState, data, reward, finite, observe, episode_length: int, metrics_of=None) -> EnvState:
+    """The state after one agent step from `state` to `data` with `reward` (finite: bool []).
+
+    A non-finite step falls back to the previous data, with any non-finite number in it zeroed (the
+    input itself may be the bad one), earns 0 and ends the episode (BatchedEnv resets it on the
+    next step). The new data is observed with `observe(data, info, key) -> (obs, dropped)`; the
+    counters advance; `metrics_of(data)` adds a task's own metrics.
+    """
+    data = keep_finite(finite, data, state.data)
+    reward = jnp.where(finite, reward, 0.0)
+    rng, k_obs = jax.random.split(state.rng)
+    obs, dropped = observe(data, state.info, k_obs)
+    step = state.step + 1
+    metrics = {
+        "episode_return": state.metrics["episode_return"] + reward,
+        "episode_length": state.metrics["episode_length"] + 1.0,
+        "nonfinite": state.metrics["nonfinite"] + (~finite).astype(jnp.float32),
+        "dropped": dropped,
+        **(metrics_of(data) if metrics_of else {}),
+    }
+    return state.replace(
+        data=data,
+        obs=obs,
+        reward=reward,
+        discount=jnp.float32(1.0),
+        done=(step >= episode_length) | ~finite,
+        first=jnp.bool_(False),
+        step=step,
+        metrics=metrics,
+        rng=rng,
+    )
 
 
 def keep_finite(finite: jax.Array, new, old):

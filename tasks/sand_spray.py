@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from tasks.base import EnvState, keep_finite
+from tasks.base import EnvState, finish_step
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,6 +148,10 @@ class SandSpray:
     @property
     def observation_shape(self) -> tuple[int, ...]:
         return (self.config.image_size, self.config.image_size, 3)
+
+    @property
+    def control_dt(self) -> float:
+        return self.config.control_dt
 
     # ------------------------------------------------------------------ pieces
     def footprint(self, pos: jax.Array, sigma: jax.Array) -> jax.Array:
@@ -255,28 +259,7 @@ class SandSpray:
         data, _ = jax.lax.scan(control, state.data, None, length=self.action_repeat)
         reward = self.reward_between(state.data, data)
         finite = jnp.all(jnp.isfinite(data.height)) & jnp.all(jnp.isfinite(data.qpos))
-        data = keep_finite(finite, data, state.data)
-        reward = jnp.where(finite, reward, 0.0)
-        rng, k_obs = jax.random.split(state.rng)
-        obs, dropped = self.observe(data, state.info, k_obs)
-        step = state.step + 1
-        return state.replace(
-            data=data,
-            obs=obs,
-            reward=reward,
-            discount=jnp.float32(1.0),
-            done=(step >= self.episode_length) | ~finite,
-            first=jnp.bool_(False),
-            step=step,
-            metrics={
-                "episode_return": state.metrics["episode_return"] + reward,
-                "episode_length": state.metrics["episode_length"] + 1.0,
-                "nonfinite": state.metrics["nonfinite"] + (~finite).astype(jnp.float32),
-                "dropped": dropped,
-                **self.metrics_of(data),
-            },
-            rng=rng,
-        )
+        return finish_step(state, data, reward, finite, self.observe, self.episode_length, self.metrics_of)
 
     def rollout_extras(self, data: SprayData) -> dict[str, jax.Array]:
         """The nozzle's pose and the heightmap, for the viewer."""
