@@ -1,4 +1,4 @@
-"""Batched MJX re-builds of the DMC pixel-benchmark tasks, plus sand_spray.
+"""Batched MJX re-builds of the DMC pixel-benchmark tasks, plus sand_spray and a pure-JAX toy task (toy_reach).
 
 tasks.names()                 -> sorted list of task names
 tasks.make(name, **overrides) -> Task  (overrides replace fields of TaskConfig)
@@ -14,7 +14,7 @@ from tasks.assets import DOMAINS
 from tasks.base import EnvState, Task, TaskConfig
 
 _DOMAIN_MODULES = DOMAINS  # one module per DMC domain, named as its MJCF file
-_EXTRA_MODULES = ("sand_spray",)
+_EXTRA_MODULES = ("sand_spray", "toy_reach")
 
 
 def _registry() -> dict[str, type]:

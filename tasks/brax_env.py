@@ -99,4 +99,4 @@ class BraxEnv(Env):
     @property
     def dt(self) -> float:
         """Seconds per control step (brax's wrappers and renderers read it)."""
-        return float(self.task.mj_model.opt.timestep) * self.task.n_sub_steps
+        return self.task.control_dt
