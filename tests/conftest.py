@@ -31,7 +31,9 @@ import pathlib  # noqa: E402
 import sys  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-TASK = "cartpole_balance"
+# The loop, resume and CLI tests run on the pure-JAX toy task (no MJX build, a fraction of a second to
+# compile); the MJX tasks have their own parity tests, and `cartpole_run` gives the viewer a real scene.
+TASK = "toy_reach"
 # 4 envs x 25 loop steps = 100 agent steps per chunk; episodes of 25 steps; learning after 50.
 TINY = [
     "--preset=tiny",
@@ -78,4 +80,52 @@ def full_run(tmp_path_factory, cache_env):
     """200 agent steps of the TINY config in one go (outputs, resume reference, viewer input)."""
     logdir = tmp_path_factory.mktemp("runs") / "full"
     assert run_train([f"--logdir={logdir}", "--steps=200"]) == 0
+    return logdir
+
+
+@pytest.fixture(scope="session")
+def cartpole_run(tmp_path_factory):
+    """A run folder on cartpole_balance (an MJX task, so the viewer has a scene) in the files' real
+    schema, written without training: config.json of the TINY config, metrics rows of two chunks and
+    one eval, and an eval rollout whose arrays have the shapes and dtypes the run's own evaluation
+    gives (jax.eval_shape of Trainer.evaluate: nothing is compiled). The pose moves smoothly over
+    the episode. Writing these files from a real run is test_loop's test_outputs_exist_and_parse."""
+    import jax
+    import numpy as np
+
+    from elvis_mjx import rollout
+    from elvis_mjx.loop import make_trainer
+    from elvis_mjx.outputs import MetricsLogger
+
+    logdir = tmp_path_factory.mktemp("runs") / "cartpole"
+    logdir.mkdir()
+    sys.path.insert(0, str(ROOT))
+    import train
+
+    args = train.build_parser().parse_args([*TINY, "--task=cartpole_balance", f"--logdir={logdir}"])
+    cfg = train.resolve_config(args)
+    trainer = make_trainer(cfg)
+    carry = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
+    returns, shapes, _ = jax.eval_shape(trainer.evaluate, carry, jax.random.PRNGKey(1))
+    rng = np.random.default_rng(0)
+    t = np.linspace(0.0, 3.0, shapes.obs.shape[0])
+
+    def fill(x):
+        if x.dtype == np.uint8:
+            return rng.integers(0, 256, x.shape, dtype=np.uint8)
+        if np.issubdtype(x.dtype, np.integer):
+            return rng.integers(0, trainer.cfg.modes, x.shape).astype(x.dtype)
+        return rng.uniform(-1, 1, x.shape).astype(x.dtype)
+
+    recs = jax.tree.map(fill, shapes)
+    wave = np.sin(t)[:, None] * np.linspace(0.5, 1.0, recs.task["qpos"].shape[1])[None]
+    recs = recs.replace(task={"qpos": wave.astype(np.float32), "qvel": np.cos(t)[:, None] * wave.astype(np.float32)})
+    (logdir / "config.json").write_text(cfg.to_json())
+    log = MetricsLogger(logdir, tensorboard=False)
+    for step in (100, 200):
+        log.log(step, {"train/episodes": 4.0, "train/episode_return": 10.0 + step / 20, "loss/world_model": 1.0})
+    log.log(200, {"eval/return_mean": 12.0, "eval/return_std": 1.0})
+    log.close()
+    (logdir / "rollouts").mkdir()
+    rollout.write(logdir / "rollouts" / "eval_000000200.npz", cfg.task, 200, recs, fill(returns))
     return logdir

@@ -19,6 +19,12 @@ def env():
     return BraxEnv(TASK, obs_type="state")
 
 
+@pytest.fixture(scope="module")
+def toy():
+    """The pure-JAX toy task: brax's wrappers and trainers meet the same BraxEnv, compiled in seconds."""
+    return BraxEnv("toy_reach", obs_type="state")
+
+
 def test_steps_are_the_tasks_own(env):
     """reset / step give the task's observations and rewards for the same key and actions."""
     task = tasks.make(TASK, obs_type="state", action_repeat=1)
@@ -37,11 +43,12 @@ def test_steps_are_the_tasks_own(env):
         BraxEnv(TASK, episode_length=100)
 
 
-def test_brax_wrappers_truncate_and_reset(env):
+def test_brax_wrappers_truncate_and_reset(toy):
     """envs.training.wrap: the episode ends by truncation (bootstrapped in PPO), then auto-resets."""
     from brax.envs import training
 
     # brax counts episode_length in control steps: 10 of them are 5 agent steps at action repeat 2.
+    env = toy
     wrapped = training.wrap(env, episode_length=10, action_repeat=2)
     s = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), 3))
     step = jax.jit(wrapped.step)
@@ -55,10 +62,10 @@ def test_brax_wrappers_truncate_and_reset(env):
     np.testing.assert_array_equal(s.info["steps"], 2)  # the next episode's first agent step
 
 
-def test_brax_ppo_trains_a_few_iterations(env):
+def test_brax_ppo_trains_a_few_iterations(toy):
     from brax.training.agents.ppo import train as ppo
 
-    progress = []
+    env, progress = toy, []
     make_policy, params, _ = ppo.train(
         environment=env,
         num_timesteps=400,

@@ -38,6 +38,18 @@ def _cli(args: list[str], env: dict, timeout: int = 600) -> subprocess.Completed
     )
 
 
+def _main(args: list[str], capsys) -> tuple[int, str, str]:
+    """train.main in this process (the CLI's own exit code, printed output and errors): for checks
+    where a fresh interpreter is not the point."""
+    capsys.readouterr()
+    try:
+        rc = run_train(args)
+    except SystemExit as stop:  # argparse's own errors
+        rc = stop.code
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
 def _learning_rows(logdir):
     """Metrics that depend only on the run's state (not on wall time)."""
     out = {}
@@ -134,43 +146,47 @@ def _digest(folder: pathlib.Path) -> dict:
         (["--replay-capacity=1000000000"], "lower --replay-capacity"),
     ],
 )
-def test_bad_input_exits_2(args, message, cache_env, tmp_path):
-    r = _cli([f"--logdir={tmp_path / 'x'}", *args], cache_env, timeout=120)
-    assert r.returncode == 2, r.stderr
-    assert message in r.stderr
+def test_bad_input_exits_2(args, message, tmp_path, capsys):
+    rc, _, err = _main([f"--logdir={tmp_path / 'x'}", *args], capsys)
+    assert rc == 2 and message in err, err
     assert not (tmp_path / "x").exists()
+
+
+def test_bad_input_exits_2_from_the_shell_in_one_line(cache_env, tmp_path):
+    r = _cli([f"--logdir={tmp_path / 'x'}", "--task=cheetah_sprint"], cache_env, timeout=120)
+    assert r.returncode == 2 and "unknown task" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
 def test_bad_asset_folder_exits_2(cache_env, tmp_path):
     env = dict(cache_env, ELVIS_ASSETS=str(tmp_path / "no_assets"))
-    r = _cli([f"--logdir={tmp_path / 'x'}"], env, timeout=120)
+    # An MJX task reads its MJCF from the asset folder (toy_reach needs none).
+    r = _cli([f"--logdir={tmp_path / 'x'}", "--task=cartpole_balance"], env, timeout=120)
     assert r.returncode == 2, r.stderr[-2000:]
     assert "not an exported asset folder" in r.stderr
     assert len([line for line in r.stderr.splitlines() if line.startswith(("error", "Traceback"))]) == 1
     assert not (tmp_path / "x").exists()
 
 
-def test_bad_resume_exits_2_and_touches_nothing(full_run, cache_env, tmp_path):
+def test_bad_resume_exits_2_and_touches_nothing(full_run, cache_env, tmp_path, capsys):
     import shutil
 
     run = tmp_path / "copy"
     shutil.copytree(full_run, run)
     before = _digest(run)
     # A resume whose config does not match the run.
-    r = _cli([f"--logdir={run}", "--resume", "--num-envs=8"], cache_env, timeout=120)
-    assert r.returncode == 2 and "does not match" in r.stderr, r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+    rc, _, err = _main([f"--logdir={run}", "--resume", "--num-envs=8"], capsys)
+    assert rc == 2 and "does not match" in err and len(err.strip().splitlines()) == 1, err
     # A fresh run into a folder that holds one.
-    r = _cli([f"--logdir={run}"], cache_env, timeout=120)
-    assert r.returncode == 2 and "holds an earlier run" in r.stderr and "--resume" in r.stderr, r.stderr
+    rc, _, err = _main([f"--logdir={run}"], capsys)
+    assert rc == 2 and "holds an earlier run" in err and "--resume" in err, err
     # No run to resume; a resume that names no run.
-    r = _cli([f"--logdir={tmp_path / 'empty'}", "--resume"], cache_env, timeout=120)
-    assert r.returncode == 2 and "no run" in r.stderr, r.stderr
-    r = _cli(["--resume"], cache_env, timeout=120)
-    assert r.returncode == 2 and "--resume needs --logdir" in r.stderr, r.stderr
+    rc, _, err = _main([f"--logdir={tmp_path / 'empty'}", "--resume"], capsys)
+    assert rc == 2 and "no run" in err, err
+    rc, _, err = _main(["--resume"], capsys)
+    assert rc == 2 and "--resume needs --logdir" in err, err
     # The run is finished: a resume says so, exits 0 and adds nothing (no second final eval).
-    r = _cli([f"--logdir={run}", "--resume"], cache_env)
-    assert r.returncode == 0 and "is finished (200 of --steps 200)" in r.stdout, r.stderr[-2000:]
+    rc, out, err = _main([f"--logdir={run}", "--resume"], capsys)
+    assert rc == 0 and "is finished (200 of --steps 200)" in out, err[-2000:]
     assert _digest(run) == before
 
     # A corrupt latest checkpoint (its array files truncated): the resume falls back to the newest
@@ -181,13 +197,13 @@ def test_bad_resume_exits_2_and_touches_nothing(full_run, cache_env, tmp_path):
                 p.write_bytes(p.read_bytes()[:32])
 
     truncate(run / "checkpoints" / "200")
-    r = _cli([f"--logdir={run}", "--resume", "--steps=300"], cache_env)
-    assert r.returncode == 0, r.stderr[-2000:]
-    assert "checkpoints/200 fails verification" in r.stderr and "resumed from checkpoint at 100" in r.stdout
+    rc, out, err = _main([f"--logdir={run}", "--resume", "--steps=300"], capsys)
+    assert rc == 0, err[-2000:]
+    assert "checkpoints/200 fails verification" in err and "resumed from checkpoint at 100" in out
     assert (run / "checkpoints" / "200.unverified").exists()
     # The rows the fallback replays were cut first: each loop step and each eval appears once, in
     # order (as after a kill -9 between checkpoints), and TensorBoard was told to purge them.
-    assert "metrics.jsonl cut back to step 100" in r.stdout
+    assert "metrics.jsonl cut back to step 100" in out
     rows = read_metrics(run / "metrics.jsonl")
     chunks = [row["step"] for row in rows if "train/update_phases" in row]
     evals = [row["step"] for row in rows if "eval/return_mean" in row]

@@ -76,8 +76,9 @@ def test_reward_and_state_obs_match_dm_control(name):
         dm_rew.append(ts.reward)
         dm_obs.append(_flat(ts.observation))
     batch = _stack(states)
-    ours_rew = np.asarray(jax.jit(jax.vmap(task.reward))(batch))
-    ours_obs = np.asarray(jax.jit(jax.vmap(task.state_observation))(batch.data, batch.info))
+    # One compile per task for both quantities.
+    both = jax.jit(jax.vmap(lambda st: (task.reward(st), task.state_observation(st.data, st.info))))
+    ours_rew, ours_obs = (np.asarray(x) for x in both(batch))
     np.testing.assert_allclose(ours_rew, np.asarray(dm_rew), atol=1e-4)
     np.testing.assert_allclose(ours_obs, np.stack(dm_obs), atol=1e-4, rtol=1e-4)
 
@@ -111,10 +112,10 @@ def test_wrong_action_shape_fails_at_trace_time():
         env.step(env.reset(jax.random.PRNGKey(0)), jnp.zeros((4, 2)))
 
 
-@pytest.mark.parametrize("name", tasks.DMC_TASKS)
-def test_batched_reset_step_autoreset_deterministic(name):
-    """4 envs under jit + vmap: finite, episode boundaries and auto-reset, same key -> same run."""
-    task = tasks.make(name, obs_type="state", episode_length=2)
+def test_batched_reset_step_autoreset_deterministic():
+    """BatchedEnv (task-agnostic, so on the toy task): 4 envs under jit + vmap, finite, episode
+    boundaries and auto-reset with a fresh initial state, same key -> same run."""
+    task = tasks.make("toy_reach", episode_length=2)
     env = BatchedEnv(task, 4)
 
     @jax.jit
@@ -141,6 +142,29 @@ def test_batched_reset_step_autoreset_deterministic(name):
     assert not np.allclose(np.asarray(obs)[2], np.asarray(s0.obs))
     again = run(jax.random.PRNGKey(0))[1][0]
     np.testing.assert_array_equal(np.asarray(again), np.asarray(obs))
+
+
+@pytest.mark.parametrize("name", tasks.DMC_TASKS)
+def test_reset_is_random_and_a_step_is_finite(name):
+    """Each task's own reset and step, compiled once together: two keys give two different finite
+    initial states (the task's randomisation), a step from each is finite, one key gives one run."""
+    task = tasks.make(name, obs_type="state")
+    a = jnp.linspace(-1.0, 1.0, task.action_size)
+
+    # One env, not a vmapped batch: the smallest program that holds the task's reset and step.
+    @jax.jit
+    def run(key):
+        s0 = task.reset(key)
+        return s0, task.step(s0, a)
+
+    (s0a, s1a), (s0b, _) = run(jax.random.PRNGKey(0)), run(jax.random.PRNGKey(1))
+    for s in (s0a, s1a, s0b):
+        assert np.all(np.isfinite(np.asarray(s.obs))) and np.isfinite(float(s.reward))
+    assert not np.allclose(np.asarray(s0a.data.qpos), np.asarray(s0b.data.qpos)) or not np.allclose(
+        np.asarray(s0a.obs), np.asarray(s0b.obs)
+    )
+    assert bool(s0a.first) and not bool(s1a.first) and int(s1a.step) == 1
+    np.testing.assert_array_equal(np.asarray(run(jax.random.PRNGKey(0))[1].obs), np.asarray(s1a.obs))
 
 
 def test_nonfinite_state_is_reset_and_counted():

@@ -153,7 +153,7 @@ def test_tdmpc2_trains_end_to_end_in_the_tiny_preset(cache_env, tmp_path):
         assert all(np.isfinite(r[k]) for r in trained), k
     assert rows[-1]["step"] == 200 and np.isfinite(rows[-1]["eval/return_mean"])
     ro = np.load(sorted((logdir / "rollouts").glob("*.npz"))[-1])
-    assert ro["mean"].shape[1:] == (1, 3, 1)  # one mode, horizon 3, one action
+    assert ro["mean"].shape[1:] == (1, 3, 2)  # one mode, horizon 3, the toy task's two actions
     assert (logdir / "checkpoints").exists()
 
 
@@ -174,9 +174,13 @@ def test_latent_dynamics_spread_at_init_on_cartpole_frames():
     agent = TD.make_tdmpc2(cfg)
     params = TD.full_params(agent.init(jax.random.PRNGKey(0)).params)
     env = BatchedEnv(tasks.make("cartpole_swingup"), 16)
-    s = env.reset(jax.random.PRNGKey(1))
-    for i in range(10):
-        s = env.step(s, jax.random.uniform(jax.random.PRNGKey(i), (16, 1), minval=-1, maxval=1))
+
+    @jax.jit  # one compile for the 10 steps (eager stepping dispatched MJX op by op)
+    def frames_after_10_steps(key):
+        acts = jax.random.uniform(key, (10, 16, 1), minval=-1, maxval=1)
+        return jax.lax.scan(lambda st, act: (env.step(st, act), None), env.reset(jax.random.PRNGKey(1)), acts)[0]
+
+    s = frames_after_10_steps(jax.random.PRNGKey(0))
     frames = jnp.tile(s.obs, (1, 1, 1, cfg.frames))
     z = agent.model.apply(params, frames, method=TD.Model.encode)
     a = jax.random.uniform(jax.random.PRNGKey(2), (16, 1), minval=-1, maxval=1)

@@ -26,10 +26,10 @@ def _wait(cond, timeout=30.0, what="condition"):
 
 
 @pytest.fixture
-def viewer(full_run):
+def viewer(cartpole_run):
     from viewer.app import Viewer
 
-    v = Viewer(full_run, port=0)
+    v = Viewer(cartpole_run, port=0)
     yield v
     v.close()
 
@@ -48,7 +48,7 @@ def test_viewer_reports_a_missing_run_and_keeps_serving(tmp_path):
         v.close()
 
 
-def test_viewer_scene_modes_and_corrupt_rollout(viewer, full_run, tmp_path):
+def test_viewer_scene_modes_and_corrupt_rollout(viewer, cartpole_run, tmp_path):
     assert len(viewer.geom_handles) >= 4  # cartpole: floor, rails, cart, pole, ...
     assert sorted(viewer.mode_handles) == [-1, 0, 1, 2]  # tiny preset: 3 modes, one path each, the halo
     before = {k: np.array(h.position) for k, h in viewer.geom_handles.items()}
@@ -56,7 +56,7 @@ def test_viewer_scene_modes_and_corrupt_rollout(viewer, full_run, tmp_path):
     after = {k: np.array(h.position) for k, h in viewer.geom_handles.items()}
     assert any(not np.allclose(before[k], after[k]) for k in before)
     # A corrupt rollout is reported; the previous episode stays usable.
-    bad = full_run / "rollouts" / "eval_999999999.npz"
+    bad = cartpole_run / "rollouts" / "eval_999999999.npz"
     bad.write_bytes(b"not an npz")
     try:
         viewer.reload()
@@ -73,12 +73,12 @@ def test_viewer_scene_modes_and_corrupt_rollout(viewer, full_run, tmp_path):
     assert viewer.rollout is not None and viewer.episode.value != bad.stem
 
 
-def test_viewer_opens_on_the_newest_episode_and_its_curves_have_points(full_run, tmp_path):
+def test_viewer_opens_on_the_newest_episode_and_its_curves_have_points(cartpole_run, tmp_path):
     from elvis_mjx.outputs import read_metrics
     from viewer.app import Viewer
 
     run = tmp_path / "run"
-    shutil.copytree(full_run, run)
+    shutil.copytree(cartpole_run, run)
     newest = sorted((run / "rollouts").glob("eval_*.npz"))[-1]
     shutil.copyfile(newest, run / "rollouts" / "eval_000000001.npz")  # an older episode beside it
     v = Viewer(run, port=0)
@@ -99,11 +99,11 @@ def test_viewer_opens_on_the_newest_episode_and_its_curves_have_points(full_run,
         v.close()
 
 
-def test_viewer_reports_a_bad_asset_folder_once(full_run, tmp_path, monkeypatch, capsys):
+def test_viewer_reports_a_bad_asset_folder_once(cartpole_run, tmp_path, monkeypatch, capsys):
     from viewer.app import Viewer
 
     monkeypatch.setenv("ELVIS_ASSETS", str(tmp_path / "nonexistent"))
-    v = Viewer(full_run, port=0)
+    v = Viewer(cartpole_run, port=0)
     try:
         for _ in range(3):
             v.reload()
