@@ -16,9 +16,6 @@ import jax
 import numpy as np
 from flax import struct
 
-# The planner fields an agent's `act` info carries when it plans (agents.base.Agent.plans).
-PLAN_FIELDS = ("mean", "std", "mode_scores", "best_mode", "top_samples", "top_scores")
-
 
 @struct.dataclass
 class Rollout:
@@ -28,7 +25,7 @@ class Rollout:
     reward [T], action [T, A]: the reward on arriving at obs, the action taken from it
     task: the task's own per-step arrays (`Task.rollout_extras`: qpos [T, nq], qvel [T, nv];
           sand_spray adds height [T, G, G])
-    plan: the planner's outputs per step when the agent plans (PLAN_FIELDS: mean [T, M, H, A],
+    plan: the planner's outputs per step when the agent plans (ELVIS: mean [T, M, H, A],
           std, mode_scores [T, M], best_mode [T], top_samples [T, K, H, A], top_scores [T, K]), else {}
     imagined: uint8 [T, H, 64, 64, 3] the world model's imagination along the chosen mode, or None
     """

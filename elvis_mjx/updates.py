@@ -29,7 +29,12 @@ class Updates:
     names: tuple[str, ...]
 
     def zeros(self) -> dict:
-        return {k: jnp.float32(0.0) for k in self.names}
+        return _zeros(self.names)
+
+
+def _zeros(names) -> dict:
+    """The metrics of a phase that runs no update."""
+    return {k: jnp.float32(0.0) for k in names}
 
 
 def make_updates(cfg: Config, agent: Agent, replay_like: RB.Replay) -> Updates:
@@ -53,7 +58,7 @@ def make_updates(cfg: Config, agent: Agent, replay_like: RB.Replay) -> Updates:
     def phase(agent_state, replay, key, n=None, fn=None):
         n = cfg.updates_per_train if n is None else n
         if n == 0:  # traced (lax.cond traces both branches) but never run
-            return agent_state, replay, {k: jnp.float32(0.0) for k in names}
+            return agent_state, replay, _zeros(names)
 
         def one(carry, k):
             st, rb, m = once(*carry, k, fn)
