@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The test suite on the CPU (GPU-only checks skip themselves). Extra args go to pytest.
 # Tests run in TEST_WORKERS processes (default 2, pytest-xdist): most of the suite's time is XLA
-# compiling, which is single-threaded, so two workers use both cores of a 2-core machine.
+# compiling, which is single-threaded, so two workers use both cores of a 2-core machine. Tests of
+# one xdist_group (tests/conftest.py) run on one worker.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-osmesa}" JAX_PLATFORMS="${JAX_PLATFORMS:-cpu}"
 .venv/bin/ruff check . && .venv/bin/ruff format --check .
-exec .venv/bin/python -m pytest -q -n "${TEST_WORKERS:-2}" "$@"
+exec .venv/bin/python -m pytest -q -n "${TEST_WORKERS:-2}" --dist loadgroup "$@"

@@ -54,8 +54,8 @@ def compare(name: str, n: int = 20, seed: int = 0):
     """Returns dict(iou [n], rgb_diff [n], missing: list of geom ids, ours_rgb, ref_rgb)."""
     task, batch, ref_rgb, ref_seg = reference_frames(name, n, seed)
     r = task.renderer
-    ours_seg = np.asarray(jax.jit(jax.vmap(r.segmentation))(batch.data))
-    ours_rgb = np.asarray(jax.jit(jax.vmap(r.rgb))(batch.data))
+    # One program for both images (one compile; the ray casts they share are computed once).
+    ours_seg, ours_rgb = (np.asarray(x) for x in jax.jit(jax.vmap(lambda d: (r.segmentation(d), r.rgb(d))))(batch.data))
     fa, fb = ours_seg >= 0, ref_seg >= 0
     iou = (fa & fb).sum((1, 2)) / np.maximum((fa | fb).sum((1, 2)), 1)
     missing = []

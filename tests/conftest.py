@@ -17,13 +17,33 @@ def has_gpu() -> bool:
         return False
 
 
+# Tests that read the shared TINY run, or run the TINY config again in a subprocess, go to one
+# pytest-xdist worker (`--dist loadgroup`, scripts/test.sh): the run is built once, and the
+# subprocesses hit the compilation cache it filled.
+TINY_RUN_GROUP = ("test_sigterm_checkpoints_at_the_chunk_boundary_and_resumes", "test_kill_9_while_a_checkpoint")
+
+
 def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if "full_run" in item.fixturenames or item.name.startswith(TINY_RUN_GROUP):
+            item.add_marker(pytest.mark.xdist_group("tiny_run"))
     if has_gpu():
         return
     skip = pytest.mark.skip(reason="needs a GPU (JAX sees none)")
     for item in items:
         if "gpu" in item.keywords:
             item.add_marker(skip)
+
+
+@pytest.fixture
+def fast_compile():
+    """XLA with most of its optimisations off, for tests that compile a large program (an MJX step,
+    the renderer) to run it a few times: about a third less compile time on the CPU (quadruped's
+    reset and step: 50 -> 34 s), slower to run. Same tolerances: the parity checks pass either way."""
+    before = jax.config.read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", True)
+    yield
+    jax.config.update("jax_disable_most_optimizations", before)
 
 
 # ---------------------------------------------------------------- a shared tiny training run

@@ -109,9 +109,10 @@ def test_bfloat16_compute_keeps_float32_params():
 
 
 def test_world_model_learns_pixel_episodes():
-    """A small world model on random-action cartpole_balance pixels (the pole falls, so rewards
-    vary): the reconstruction loss falls by at least half and the reward error beats predicting
-    the mean reward."""
+    """A small world model on random-action pixel episodes of the toy task (a point and its target
+    as two blobs; the reward is their closeness, so it varies): the reconstruction loss falls by at
+    least half and the reward error beats predicting the mean reward. The world model knows no
+    task; the MJX tasks' pixels are checked against MuJoCo's renderer in test_render."""
     import dataclasses
 
     import optax
@@ -122,14 +123,15 @@ def test_world_model_learns_pixel_episodes():
     from tasks.batched import BatchedEnv
 
     n_env, t_len = 4, 24
-    env = BatchedEnv(tasks.make("cartpole_balance", episode_length=1000), n_env)
+    task = tasks.make("toy_reach", episode_length=1000)
+    env = BatchedEnv(task, n_env)
 
     @jax.jit
     def collect(key):
         s = env.reset(key)
 
         def body(s, k):
-            a = jax.random.uniform(k, (n_env, 1), minval=-1, maxval=1)
+            a = jax.random.uniform(k, (n_env, task.action_size), minval=-1, maxval=1)
             s2 = env.step(s, a)
             return s2, (s.obs, a, s2.obs, s2.reward)
 
@@ -148,7 +150,9 @@ def test_world_model_learns_pixel_episodes():
         cont=jnp.ones((n_env, t_len)),
         is_first=jnp.zeros((n_env, t_len), bool).at[:, 0].set(True),
     )
-    cfg = dataclasses.replace(TINY, action_size=1, deter=64, stoch=8, classes=8, hidden=64, depth=8, num_bins=63)
+    cfg = dataclasses.replace(
+        TINY, action_size=task.action_size, deter=64, stoch=8, classes=8, hidden=64, depth=8, num_bins=63
+    )
     model, params = init_world_model(cfg, jax.random.PRNGKey(1))
     opt = optax.adam(3e-3)
     opt_state = opt.init(params)
@@ -158,16 +162,19 @@ def test_world_model_learns_pixel_episodes():
         loss, (metrics, _) = world_model_loss(model, p, batch, key)
         return loss, metrics
 
+    # Top-level jitted steps, not one lax.scan: XLA:CPU runs convolutions ~3x slower in a loop body.
     @jax.jit
-    def train(p, o, key):
-        def step(c, k):
-            p, o = c
-            (_, m), g = jax.value_and_grad(loss_fn, has_aux=True)(p, k)
-            u, o = opt.update(g, o, p)
-            return (optax.apply_updates(p, u), o), m["loss/image"]
+    def step(p, o, k):
+        (_, m), g = jax.value_and_grad(loss_fn, has_aux=True)(p, k)
+        u, o = opt.update(g, o, p)
+        return optax.apply_updates(p, u), o, m["loss/image"]
 
-        (p, o), losses = jax.lax.scan(step, (p, o), jax.random.split(key, 100))
-        return p, o, losses
+    def train(p, o, key):
+        losses = []
+        for k in jax.random.split(key, 50):
+            p, o, loss = step(p, o, k)
+            losses.append(loss)
+        return p, o, jnp.stack(losses)
 
     @jax.jit
     def reward_error(p):

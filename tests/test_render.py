@@ -12,6 +12,9 @@ import tasks
 from tasks.render import Renderer
 from tasks.render_check import compare
 
+# MJX steps and renders compile for most of these tests' time: compile them with less optimisation.
+pytestmark = pytest.mark.usefixtures("fast_compile")
+
 
 @pytest.mark.parametrize("name", tasks.DMC_TASKS)
 def test_segmentation_matches_mujoco(name):
@@ -68,14 +71,14 @@ def test_primitives_from_a_known_camera():
 
 def test_rgb_is_uint8_and_vmaps():
     task = tasks.make("cartpole_balance", obs_type="pixels")
-    state = jax.vmap(task.reset)(jax.random.split(jax.random.PRNGKey(0), 3))
+    state = jax.jit(jax.vmap(task.reset))(jax.random.split(jax.random.PRNGKey(0), 3))
     assert state.obs.shape == (3, 64, 64, 3) and state.obs.dtype == jnp.uint8
     assert np.asarray(state.obs).std() > 10  # not a blank frame
 
 
 def test_frame_dropout_and_occluder_statistics():
     task = tasks.make("pendulum_swingup", obs_type="pixels", frame_dropout=0.3, occluder_prob=0.5)
-    data = task.reset(jax.random.PRNGKey(0)).data
+    data = jax.jit(task.reset)(jax.random.PRNGKey(0)).data
     keys = jax.random.split(jax.random.PRNGKey(1), 400)
     obs, dropped = jax.jit(jax.vmap(lambda k: task.observe(data, {}, k)))(keys)
     obs, dropped = np.asarray(obs), np.asarray(dropped)

@@ -142,6 +142,9 @@ def test_train_cli_runs_on_sand_spray(tmp_path):
             "--chunk-steps=25",
             "--episode-length=25",
             "--seed-steps=40",
+            # The task through the loop, acting and eval (its own metrics, its rollout extras), not
+            # learning: no update is compiled (the updates are task-agnostic, tested in test_loop).
+            "--updates-per-train=0",
             "--eval-episodes=1",
             "--video=false",
             "--progress=false",
@@ -154,3 +157,7 @@ def test_train_cli_runs_on_sand_spray(tmp_path):
     rows = read_metrics(tmp_path / "run" / "metrics.jsonl")
     last = rows[-1]
     assert np.isfinite(last["eval/r_rms_mm"]) and np.isfinite(last["eval/r_wv_pct"])
+    from elvis_mjx.rollout import read
+
+    ro = read(sorted((tmp_path / "run" / "rollouts").glob("eval_*.npz"))[-1])
+    assert ro["height"].shape[0] == ro["qpos"].shape[0] == 25  # the task's own rollout extras, per step

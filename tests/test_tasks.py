@@ -13,6 +13,9 @@ import tasks
 from tasks.batched import BatchedEnv
 from tasks.rewards import tolerance
 
+# MJX steps and renders compile for most of these tests' time: compile them with less optimisation.
+pytestmark = pytest.mark.usefixtures("fast_compile")
+
 N_STATES = 200
 
 
@@ -104,12 +107,13 @@ def test_dynamics_match_dm_control_for_100_agent_steps(name):
 
 def test_wrong_action_shape_fails_at_trace_time():
     task = tasks.make("cartpole_balance", obs_type="state")
-    state = task.reset(jax.random.PRNGKey(0))
+    # Traced only (eval_shape): the error comes before anything would compile or run.
+    state = jax.eval_shape(task.reset, jax.random.PRNGKey(0))
     with pytest.raises(ValueError, match=r"shape \(1,\)"):
-        jax.jit(task.step)(state, jnp.zeros(3))
+        jax.eval_shape(task.step, state, jnp.zeros(3))
     env = BatchedEnv(task, 4)
     with pytest.raises(ValueError, match=r"\(4, 1\)"):
-        env.step(env.reset(jax.random.PRNGKey(0)), jnp.zeros((4, 2)))
+        jax.eval_shape(env.step, jax.eval_shape(env.reset, jax.random.PRNGKey(0)), jnp.zeros((4, 2)))
 
 
 def test_batched_reset_step_autoreset_deterministic():
@@ -164,22 +168,42 @@ def test_reset_is_random_and_a_step_is_finite(name):
         np.asarray(s0a.obs), np.asarray(s0b.obs)
     )
     assert bool(s0a.first) and not bool(s1a.first) and int(s1a.step) == 1
+    assert not bool(s1a.done) and float(s1a.metrics["nonfinite"]) == 0.0
     np.testing.assert_array_equal(np.asarray(run(jax.random.PRNGKey(0))[1].obs), np.asarray(s1a.obs))
 
 
-def test_nonfinite_state_is_reset_and_counted():
+def test_an_mjx_step_from_a_nonfinite_state_falls_back():
+    """The MJX tasks' step (one implementation, tasks/base.py) from a state with a NaN velocity:
+    finite numbers again, reward 0, the episode ends and the step is counted."""
     task = tasks.make("cartpole_balance", obs_type="state")
+
+    @jax.jit
+    def run(key):
+        s0 = task.reset(key)
+        return task.step(s0.replace(data=s0.data.replace(qvel=s0.data.qvel.at[0].set(jnp.nan))), jnp.zeros(1))
+
+    s = run(jax.random.PRNGKey(0))
+    assert all(np.isfinite(np.asarray(x)).all() for x in (s.obs, s.data.qpos, s.data.qvel))
+    assert bool(s.done) and float(s.reward) == 0.0 and float(s.metrics["nonfinite"]) == 1.0
+
+
+def test_nonfinite_state_is_reset_and_counted():
+    """BatchedEnv (task-agnostic, so on the toy task) over a non-finite step: the env falls back to
+    finite numbers, ends its episode, counts it, and starts a fresh one on the next step; the other
+    env goes on. Each MJX task's own non-finite step is checked above."""
+    task = tasks.make("toy_reach", obs_type="state")
     env = BatchedEnv(task, 2)
     state = env.reset(jax.random.PRNGKey(0))
-    bad = state.data.qvel.at[0, 0].set(jnp.nan)
-    state = state.replace(data=state.data.replace(qvel=bad))
+    bad = state.data.qpos.at[0, 0].set(jnp.nan)  # the toy sets its velocity from the action
+    state = state.replace(data=state.data.replace(qpos=bad))
     step = jax.jit(env.step)
-    state = step(state, jnp.zeros((2, 1)))
+    zeros = jnp.zeros((2, task.action_size))
+    state = step(state, zeros)
     assert np.all(np.isfinite(np.asarray(state.obs)))
-    assert np.all(np.isfinite(np.asarray(state.data.qvel)))
+    assert np.all(np.isfinite(np.asarray(state.data.qpos)))
     np.testing.assert_array_equal(np.asarray(state.done), [True, False])
     np.testing.assert_array_equal(np.asarray(state.metrics["nonfinite"]), [1.0, 0.0])
-    state = step(state, jnp.zeros((2, 1)))
+    state = step(state, zeros)
     np.testing.assert_array_equal(np.asarray(state.first), [True, False])
     np.testing.assert_array_equal(np.asarray(state.metrics["nonfinite"]), [1.0, 0.0])
 
