@@ -172,14 +172,15 @@ class Viewer:
     def _build_scene(self, task_name: str, cfg: dict):
         import tasks
 
-        overrides = {"action_repeat": cfg.get("action_repeat", 2)}
-        if task_name == "sand_spray":
-            self.task = tasks.make(task_name, **overrides)
+        self.task = tasks.make(task_name, action_repeat=cfg.get("action_repeat", 2))
+        # A task on a MuJoCo model is posed by its kinematics; one without (sand_spray) is drawn from
+        # what its rollout extras carry (a heightmap and the nozzle's position).
+        model = getattr(self.task, "mj_model", None)
+        if model is None:
             self.kin, self.geoms = None, []
         else:
-            self.task = tasks.make(task_name, obs_type="state", **overrides)
-            self.kin = S.Kinematics(self.task.mj_model, self.task.action_repeat * self.task.n_sub_steps)
-            self.geoms = S.geom_meshes(self.task.mj_model)
+            self.kin = S.Kinematics(model, self.task.action_repeat * self.task.n_sub_steps)
+            self.geoms = S.geom_meshes(model)
         # Look at the tracked body from the front-left, as the DMC cameras roughly do.
         centre = np.zeros(3) if self.kin is None else self.kin.poses(self.task.mj_model.qpos0)[0].mean(0)
         self.server.initial_camera.look_at = tuple(centre)
@@ -195,7 +196,7 @@ class Viewer:
                 color=gm.rgb,
                 opacity=gm.opacity if gm.opacity < 1 else None,
             )
-        if task_name == "sand_spray":
+        if model is None:
             c = self.task.config
             self.nozzle = self.server.scene.add_icosphere("/geoms/nozzle", radius=0.03, color=(40, 40, 40))
             self.geom_handles[-1] = self.nozzle
