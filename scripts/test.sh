@@ -6,5 +6,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-osmesa}" JAX_PLATFORMS="${JAX_PLATFORMS:-cpu}"
-.venv/bin/ruff check . && .venv/bin/ruff format --check .
+# One command per line: under `set -e` a failing lint stops the script (in an `a && b` list it would not).
+.venv/bin/ruff check .
+.venv/bin/ruff format --check .
 exec .venv/bin/python -m pytest -q -n "${TEST_WORKERS:-2}" --dist loadgroup "$@"

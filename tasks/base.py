@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import io
 from typing import Any
 
@@ -303,10 +304,20 @@ class Task:
         mujoco.mj_forward(self.mj_model, mj_data)
         # Keep dm_control's lagging acceleration-stage sensors (see module docstring).
         mj_data.sensordata[:] = src.sensordata
-        data = self._patch(mjx.put_data(self.mj_model, mj_data), info)
         key = jax.random.PRNGKey(0) if key is None else key
-        obs, dropped = self.observe(data, info, key)
-        return EnvState.start(data, obs, dropped, info, key, reward=self.reward_from(data, info), first=False)
+        return self._state_of(mjx.put_data(self.mj_model, mj_data), info, key)
+
+    @functools.cached_property
+    def _state_of(self):
+        """(data, info, key) -> EnvState of that physics, jitted: one compile per task, where the
+        same ops run one by one for every state otherwise (the parity tests convert hundreds)."""
+
+        def state_of(data, info, key):
+            data = self._patch(data, info)
+            obs, dropped = self.observe(data, info, key)
+            return EnvState.start(data, obs, dropped, info, key, reward=self.reward_from(data, info), first=False)
+
+        return jax.jit(state_of)
 
     def reward_from(self, data: mjx.Data, info: dict) -> jax.Array:
         return jnp.asarray(self._reward(data, info), jnp.float32)

@@ -2,13 +2,12 @@
 
 `reference_frames(name, n)` drives a dm_control suite env with random actions and returns, for n
 states, MuJoCo's own 64x64 RGB and geom segmentation (OSMesa or EGL) together with the same states
-as EnvStates, so that our renderer can be run on identical physics.
+as EnvStates (state observations), so that our renderer can be run on identical physics.
 """
 
 from __future__ import annotations
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 
@@ -19,6 +18,9 @@ def reference_frames(name: str, n: int, seed: int = 0, stride: int = 7, size: in
     import tasks
 
     task = tasks.make(name, obs_type="pixels", image_size=size)
+    # The states come from the same task with state observations: the renderer draws from their
+    # data, so nothing needs the (compiled) pixel observation of each one.
+    states_of = tasks.make(name, obs_type="state")
     cls = type(task)
     env = suite.load(cls.domain, name[len(cls.domain) + 1 :], task_kwargs={"random": seed})
     rng = np.random.default_rng(seed)
@@ -44,9 +46,9 @@ def reference_frames(name: str, n: int, seed: int = 0, stride: int = 7, size: in
         raw = renderer.render().copy()
         renderer.disable_segmentation_rendering()
         segs.append(np.where(raw[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), raw[..., 0], -1))
-        states.append(task.state_from_physics(physics))
+        states.append(states_of.state_from_physics(physics))
     renderer.close()
-    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *states)
+    batch = jax.tree.map(lambda *xs: np.stack(xs), *jax.device_get(states))  # on the host: one copy
     return task, batch, np.stack(rgbs), np.stack(segs)
 
 

@@ -5,6 +5,10 @@ import os
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
+# Most of the suite's time is XLA compiling programs that then run a few times: with most of its
+# optimisations off it compiles about a third faster (an MJX step: 50 -> 34 s) and runs slower.
+# Subprocesses inherit it. The tests that run long programs ask for them back (`optimized`).
+os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -36,12 +40,10 @@ def pytest_collection_modifyitems(config, items):
 
 
 @pytest.fixture
-def fast_compile():
-    """XLA with most of its optimisations off, for tests that compile a large program (an MJX step,
-    the renderer) to run it a few times: about a third less compile time on the CPU (quadruped's
-    reset and step: 50 -> 34 s), slower to run. Same tolerances: the parity checks pass either way."""
+def optimized():
+    """XLA's optimisations on again, for a test whose program runs long enough to pay for them."""
     before = jax.config.read("jax_disable_most_optimizations")
-    jax.config.update("jax_disable_most_optimizations", True)
+    jax.config.update("jax_disable_most_optimizations", False)
     yield
     jax.config.update("jax_disable_most_optimizations", before)
 
@@ -107,7 +109,7 @@ def full_run(tmp_path_factory, cache_env):
 def cartpole_run(tmp_path_factory):
     """A run folder on cartpole_balance (an MJX task, so the viewer has a scene) in the files' real
     schema, written without training: config.json of the TINY config, metrics rows of two chunks and
-    one eval, and an eval rollout whose arrays have the shapes and dtypes the run's own evaluation
+    two evals, and an eval rollout whose arrays have the shapes and dtypes the run's own evaluation
     gives (jax.eval_shape of Trainer.evaluate: nothing is compiled). The pose moves smoothly over
     the episode. Writing these files from a real run is test_loop's test_outputs_exist_and_parse."""
     import jax
@@ -144,6 +146,8 @@ def cartpole_run(tmp_path_factory):
     log = MetricsLogger(logdir, tensorboard=False)
     for step in (100, 200):
         log.log(step, {"train/episodes": 4.0, "train/episode_return": 10.0 + step / 20, "loss/world_model": 1.0})
+    # Two evals, so that the eval chart draws a line (one point is a dot a few pixels wide).
+    log.log(100, {"eval/return_mean": 8.0, "eval/return_std": 1.0})
     log.log(200, {"eval/return_mean": 12.0, "eval/return_std": 1.0})
     log.close()
     (logdir / "rollouts").mkdir()

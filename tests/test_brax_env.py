@@ -25,7 +25,6 @@ def toy():
     return BraxEnv("toy_reach", obs_type="state")
 
 
-@pytest.mark.usefixtures("fast_compile")  # two MJX step programs, each run 20 times
 def test_steps_are_the_tasks_own(env):
     """reset / step give the task's observations and rewards for the same key and actions."""
     task = tasks.make(TASK, obs_type="state", action_repeat=1)

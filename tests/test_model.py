@@ -5,6 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from elvis_mjx import actor_critic as AC
 from elvis_mjx import replay as RB
@@ -108,6 +109,7 @@ def test_bfloat16_compute_keeps_float32_params():
     assert np.isfinite(float(metrics["loss/world_model"]))
 
 
+@pytest.mark.usefixtures("optimized")  # 50 updates: they run longer than they compile
 def test_world_model_learns_pixel_episodes():
     """A small world model on random-action pixel episodes of the toy task (a point and its target
     as two blobs; the reward is their closeness, so it varies): the reconstruction loss falls by at

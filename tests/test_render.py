@@ -12,9 +12,6 @@ import tasks
 from tasks.render import Renderer
 from tasks.render_check import compare
 
-# MJX steps and renders compile for most of these tests' time: compile them with less optimisation.
-pytestmark = pytest.mark.usefixtures("fast_compile")
-
 
 @pytest.mark.parametrize("name", tasks.DMC_TASKS)
 def test_segmentation_matches_mujoco(name):

@@ -13,9 +13,6 @@ import tasks
 from tasks.batched import BatchedEnv
 from tasks.rewards import tolerance
 
-# MJX steps and renders compile for most of these tests' time: compile them with less optimisation.
-pytestmark = pytest.mark.usefixtures("fast_compile")
-
 N_STATES = 200
 
 
@@ -29,7 +26,7 @@ def _flat(obs: dict) -> np.ndarray:
 
 
 def _stack(states):
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *states)
+    return jax.tree.map(lambda *xs: np.stack(xs), *jax.device_get(states))  # on the host: one copy
 
 
 def test_unknown_task_lists_valid_names():

@@ -163,7 +163,6 @@ def test_bad_tdmpc2_config_is_rejected(bad):
         TD.TDMPC2Config(**bad)
 
 
-@pytest.mark.usefixtures("fast_compile")  # the MJX step and render, run 20 times
 def test_latent_dynamics_spread_at_init_on_cartpole_frames():
     """With the LayerNorm before its SimNorm (TD-MPC2's NormedLinear) the dynamics' latents of
     different cartpole_swingup states differ at init: a batch variance far above the ~4e-6 that the

@@ -135,8 +135,9 @@ def test_viewer_in_headless_chromium(viewer, tmp_path):
         slider.focus()
         slider.press("End")
         _wait(lambda: viewer.step != step0, what="the slider to move the timeline")
-        after = {k: np.array(h.position) for k, h in viewer.geom_handles.items()}
-        assert any(not np.allclose(before[k], after[k]) for k in before)
+        # show_step sets the step first, then poses the geoms: wait for the poses, not the step.
+        moved = lambda: any(not np.allclose(before[k], np.array(h.position)) for k, h in viewer.geom_handles.items())
+        _wait(moved, what="the geoms to take the new step's poses")
         time.sleep(1.5)  # let the client draw the new poses
         shot = tmp_path / "viewer.png"
         page.screenshot(path=str(shot))
