@@ -6,7 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-osmesa}" JAX_PLATFORMS="${JAX_PLATFORMS:-cpu}"
-# One command per line: under `set -e` a failing lint stops the script (in an `a && b` list it would not).
-.venv/bin/ruff check .
-.venv/bin/ruff format --check .
+# One command per line: under `set -e` a failing lint stops the script (in an `a && b` list it would
+# not). No cache: its verdicts on import order can outlive the modules they were based on.
+.venv/bin/ruff check --no-cache .
+.venv/bin/ruff format --no-cache --check .
 exec .venv/bin/python -m pytest -q -n "${TEST_WORKERS:-2}" --dist loadgroup "$@"
