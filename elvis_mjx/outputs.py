@@ -43,10 +43,12 @@ class MetricsLogger:
 
 def read_metrics(path: pathlib.Path) -> list[dict]:
     """Parses metrics.jsonl, skipping a partially written last line."""
+    return _parse(path.read_text().splitlines()) if path.exists() else []
+
+
+def _parse(lines: list[str]) -> list[dict]:
     rows = []
-    if not path.exists():
-        return rows
-    for line in path.read_text().splitlines():
+    for line in lines:
         try:
             rows.append(json.loads(line))
         except json.JSONDecodeError:
@@ -59,8 +61,8 @@ def cut_metrics(path: pathlib.Path, step: int) -> tuple[list[dict], int]:
     file atomically; returns (kept rows, number dropped)."""
     if not path.exists():
         return [], 0
-    lines = path.read_text().splitlines()
-    rows = read_metrics(path)
+    lines = path.read_text().splitlines()  # read once: the counts below and the rows agree
+    rows = _parse(lines)
     kept = [r for r in rows if r.get("step", 0) <= step]
     if len(kept) == len(lines):
         return kept, 0
