@@ -182,7 +182,7 @@ class Viewer:
             self.kin = S.Kinematics(model, self.task.action_repeat * self.task.n_sub_steps)
             self.geoms = S.geom_meshes(model)
         # Look at the tracked body from the front-left, as the DMC cameras roughly do.
-        centre = np.zeros(3) if self.kin is None else self.kin.poses(self.task.mj_model.qpos0)[0].mean(0)
+        centre = np.zeros(3) if model is None else self.kin.poses(model.qpos0)[0].mean(0)
         self.server.initial_camera.look_at = tuple(centre)
         self.server.initial_camera.position = tuple(centre + np.array([0.6, -2.5, 1.2]))
         for h in self.geom_handles.values():
