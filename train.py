@@ -7,7 +7,8 @@
 
 SIGTERM or Ctrl-C also checkpoint and stop at the next chunk boundary (a second one stops at once).
 
-Every flag is a field of `elvis_mjx.config.Config` (see --help). Outputs in --logdir: config.json,
+Every flag is a setting of `elvis_mjx.config.Config` (see --help): the run's own (`--num-envs`)
+or one of a section's (`--planner.modes`, `--train.batch-size`). Outputs in --logdir: config.json,
 metrics.jsonl, tb/ (TensorBoard), curves.png, videos/, rollouts/ (for `python -m viewer`),
 checkpoints/. Bad input prints one line and exits with code 2 without touching existing files.
 """
@@ -15,7 +16,6 @@ checkpoints/. Bad input prints one line and exits with code 2 without touching e
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import pathlib
@@ -36,40 +36,62 @@ def _bool(text: str) -> bool:
     raise argparse.ArgumentTypeError(f"expected a boolean, got {text!r}")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from elvis_mjx.config import PRESETS, SECTIONS, Config, make_config
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors in one line (no usage block), and a hint for a setting named
+    without its section (`--modes` for `--planner.modes`)."""
 
-    p = argparse.ArgumentParser(
+    def error(self, message: str):
+        from elvis_mjx.config import settings
+
+        moved = {s.path.split(".")[-1].replace("_", "-"): s.flag for s in settings() if "." in s.path}
+        hint = ""
+        if message.startswith("unrecognized arguments:"):
+            for arg in message.split(":", 1)[1].split():
+                name = arg.lstrip("-").split("=")[0]
+                if arg.startswith("--") and name in moved:
+                    hint = f" ({arg.split('=')[0]} is {moved[name]})"
+                    break
+        self.exit(2, f"error: {message}{hint}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from elvis_mjx.config import PRESETS, SECTIONS, Config, make_config, settings
+
+    p = _Parser(
         description="Train ELVIS (GMM-MPPI + UCB-gated lambda returns on an RSSM) on MJX tasks from pixels.",
         epilog="Each flag shows the dataclass default (what --preset paper keeps) and, where they differ, "
         "the value of the tiny and default presets (elvis_mjx/config.py PRESETS; --agent dreamerv3 brings "
         "its own block, AGENT_PRESETS). A flag given here wins over both.",
+        usage="%(prog)s [--preset NAME[,NAME...]] [--task TASK] [--num-envs N] [--SETTING VALUE ...]",
+        allow_abbrev=False,
     )
     p.add_argument(
         "--preset",
         default=None,
-        choices=sorted(PRESETS),
-        help="base settings: tiny (CPU/CI), default, paper (the paper's planner and replay ratio); "
+        help=f"base settings, comma-separated to stack ({', '.join(PRESETS)}): tiny (CPU/CI), default, "
+        "ratio512 (DreamerV3's replay ratio, over another), paper (the paper's planner and replay ratio); "
         "without it: tiny when JAX sees no accelerator, else default",
     )
     defaults = Config()
     presets = {name: make_config(name) for name in ("tiny", "default")}
-    titles = dict((first, title) for title, first in SECTIONS)
-    group = p
-    for f in dataclasses.fields(Config):
-        if f.name in titles:
-            group = p.add_argument_group(titles[f.name])
-        flag = "--" + f.name.replace("_", "-")
-        kind = f.type if isinstance(f.type, type) else {"int": int, "float": float, "str": str, "bool": bool}[f.type]
-        value = getattr(defaults, f.name)
+    groups = {"": p.add_argument_group("run, evaluation and outputs")}
+    for name in SECTIONS:
+        cls = type(getattr(defaults, name))
+        doc = " ".join((cls.__doc__ or cls.__name__).split())
+        groups[name] = p.add_argument_group(
+            f"--{name}.*: {doc.split(' (the `')[0].rstrip('.')}", f"{cls.__module__}.{cls.__name__}"
+        )
+    for s in settings():
+        value = defaults.get(s.path)
         shown = f"default {value!r}" if value != "" else "default: none"
-        differ = [f"--preset {n}: {getattr(c, f.name)!r}" for n, c in presets.items() if getattr(c, f.name) != value]
-        help_text = f"{f.metadata.get('help', '')} ({'; '.join([shown, *differ])})"
-        help_text = help_text.replace("%", "%%")
-        if kind is bool:
-            group.add_argument(flag, type=_bool, nargs="?", const=True, default=None, help=help_text)
+        differ = [f"--preset {n}: {c.get(s.path)!r}" for n, c in presets.items() if c.get(s.path) != value]
+        help_text = f"{s.help} ({'; '.join([shown, *differ])})".replace("%", "%%")
+        group = groups[s.path.split(".")[0] if "." in s.path else ""]
+        kw = dict(dest=s.path, default=None, help=help_text, metavar=s.type.__name__.upper())
+        if s.type is bool:
+            group.add_argument(s.flag, type=_bool, nargs="?", const=True, **kw)
         else:
-            group.add_argument(flag, type=kind, default=None, help=help_text)
+            group.add_argument(s.flag, type=s.type, **kw)
     return p
 
 
@@ -99,7 +121,7 @@ def resolve_config(args: argparse.Namespace):
     import jax
 
     import tasks
-    from elvis_mjx.config import RESUMABLE_FIELDS, Config, make_config
+    from elvis_mjx.config import RESUMABLE, Config, make_config
 
     overrides = {k: v for k, v in vars(args).items() if k != "preset" and v is not None}
     preset = args.preset or ("default" if any(d.platform != "cpu" for d in jax.devices()) else "tiny")
@@ -111,25 +133,25 @@ def resolve_config(args: argparse.Namespace):
             old = Config.of_run(logdir)
         except ValueError as err:
             raise BadInput(f"--resume: {err}") from err
-        # The saved run defines the config; only resumable fields may be overridden.
-        clash = {
-            k: (getattr(old, k), v) for k, v in overrides.items() if k not in RESUMABLE_FIELDS and getattr(old, k) != v
-        }
+        # The saved run defines the config; only resumable settings may be overridden.
+        clash = {k: (old.get(k), v) for k, v in overrides.items() if k not in RESUMABLE and old.get(k) != v}
         if clash:
             detail = ", ".join(f"{k}: run has {a!r}, got {b!r}" for k, (a, b) in clash.items())
             raise BadInput(f"--resume: config does not match the run in {logdir} ({detail})")
-        cfg = old.replace(**{k: v for k, v in overrides.items() if k in RESUMABLE_FIELDS})
+        cfg = old.set({k: v for k, v in overrides.items() if k in RESUMABLE})
         if cfg.task not in tasks.names():
             raise BadInput(f"--resume: the run's task {cfg.task!r} is not one of: {', '.join(tasks.names())}")
         print(f"resuming the run in {logdir}")
     else:
         try:
-            cfg = make_config(preset, **overrides)
+            cfg = make_config(preset, overrides)
         except ValueError as err:
             raise BadInput(str(err)) from err
         if cfg.task not in tasks.names():
             raise BadInput(f"unknown task {cfg.task!r}; valid tasks: {', '.join(tasks.names())}")
-        logdir = pathlib.Path(cfg.logdir) if cfg.logdir else default_logdir(cfg.task, cfg.agent, preset)
+        logdir = (
+            pathlib.Path(cfg.logdir) if cfg.logdir else default_logdir(cfg.task, cfg.agent, preset.replace(",", "+"))
+        )
         cfg = cfg.replace(logdir=str(logdir))
         why = "given" if args.preset else ("an accelerator is visible" if preset == "default" else "no accelerator")
         print(f"preset {preset} ({why}), agent {cfg.agent}, logdir {logdir}")
@@ -175,7 +197,7 @@ def run(cfg, log=print, stop: StopRequest | None = None) -> dict:
         raise BadInput(str(err)) from err
     log(
         f"task {cfg.task}: {cfg.num_envs} envs on {len(trainer.mesh.devices)} {jax.devices()[0].platform} device(s); "
-        f"replay {cfg.replay_capacity} transitions = {trainer.replay_bytes / 2**20:.0f} MiB on device; "
+        f"replay {cfg.train.replay_capacity} transitions = {trainer.replay_bytes / 2**20:.0f} MiB on device; "
         f"replay ratio {cfg.replay_ratio:.0f} sequence steps per env step; "
         f"updates {'after each chunk (host)' if trainer.host_updates else 'inside the chunk scan'}"
     )

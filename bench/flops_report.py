@@ -25,15 +25,15 @@ from elvis_mjx.loop import make_trainer  # noqa: E402
 
 
 def measure(preset: str, task: str, agent: str, peak: float, **overrides):
-    cfg = make_config(preset, task=task, agent=agent, replay_capacity=4096, **overrides)
+    cfg = make_config(preset, {"train.replay_capacity": 4096, **overrides}, task=task, agent=agent)
     tr = make_trainer(cfg)
     carry = jax.eval_shape(tr.init, jax.random.PRNGKey(0))
     e, n = carry.env, cfg.num_envs
-    act = lambda st, a_st, obs, first, k: tr.agent.act(st, a_st, obs, first, k, 0.3, True)[0]
+    act = lambda st, a_st, obs, first, k: tr.agent.act(st, a_st, obs, first, k, True)[0]
     key = jax.random.PRNGKey(0)
     act_f = matmul_flops(act, carry.agent, carry.act, e.obs, e.first, key).flops / n
     upd_f = matmul_flops(tr.update, carry.agent, carry.replay, key).flops
-    per_step = act_f + upd_f * cfg.updates_per_train / (cfg.train_every * n)
+    per_step = act_f + upd_f * cfg.train.updates_per_train / (cfg.train.train_every * n)
     return [
         agent,
         preset,

@@ -6,7 +6,7 @@
 #   bench/gpu_runs.sh poll SECONDS       # wait SECONDS or until every run has ended, then report
 #   bench/gpu_runs.sh probe NAME[@DIR]... # bench/probe_model.py (DIR's, if given) on each run's latest checkpoint
 #
-# RUNS_FILE: one run per line, `NAME [@DIR] <train.py flags>`; `@DIR` runs the train.py of another
+# RUNS_FILE: one run per line, `NAME [@DIR] <train.py flags>` (`#` starts a comment line); `@DIR` runs the train.py of another
 # checkout inside the repository (e.g. `@.before`, an older commit unpacked there for a before/after
 # comparison on the same card). A run whose logdir holds a checkpoint goes on with --resume.
 # RUNS (env, default /tmp/learn_runs) is where the runs live. Every subcommand writes $OUT/learn.txt
@@ -42,7 +42,7 @@ PY
 case "${1:-}" in
   start)
     while read -r name rest; do
-      [ -z "$name" ] && continue
+      [ -z "$name" ] || [[ "$name" == \#* ]] && continue
       dir=.
       if [[ "$rest" == @* ]]; then dir="${rest%% *}"; dir="${dir#@}"; rest="${rest#* }"; fi
       resume=""

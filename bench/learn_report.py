@@ -48,16 +48,17 @@ def table(runs: list[dict]) -> str:
     lines = [head]
     lines.append("|---|---|---|---|---|---|---|---|")
     for r in runs:
-        c = r["cfg"]
-        settings = f"H{c['horizon']} M{c['modes']} K{c['samples']} λ {c['lambda_mode']}"
+        c = r["cfg"]  # config.json: the run's settings, one dict per section
+        pl, t, env = c["planner"], c["train"], c["env"]
+        settings = f"H{pl['horizon']} M{pl['modes']} K{pl['samples']} λ {c['ac']['lambda_mode']}"
         if c["agent"] == "tdmpc2":
-            settings = f"{c['tdmpc2_samples']} samples, H3"
-        elif c["agent"] == "dreamerv3" or c["planner"] == "none":
+            settings = f"{c['tdmpc2']['num_samples']} samples, H{c['tdmpc2']['horizon']}"
+        elif not pl["enabled"]:
             settings = "actor acts"
-        if c["frame_dropout"]:
-            settings += f", frame dropout {c['frame_dropout']}"
+        if env["frame_dropout"]:
+            settings += f", frame dropout {env['frame_dropout']}"
         evals = "; ".join(_eval_cell(e) for e in r["evals"])
-        ratio = c["updates_per_train"] * c["batch_size"] * c["seq_len"] / (c["train_every"] * c["num_envs"])
+        ratio = t["updates_per_train"] * t["batch_size"] * t["seq_len"] / (t["train_every"] * c["num_envs"])
         lines.append(
             f"| {r['name']} | {c['agent']} | {c['task']} | {settings} | {r['steps']:,} | {r['train_seconds']:.0f} | "
             f"{ratio:.0f} | {evals or '–'} |"

@@ -23,7 +23,7 @@ import jax.numpy as jnp  # noqa: E402
 from bench.common import print_table, save, timed  # noqa: E402
 from bench.flops import matmul_flops  # noqa: E402
 from elvis_mjx import replay as RB  # noqa: E402
-from elvis_mjx.agents.learner import make_learner, model_configs  # noqa: E402
+from elvis_mjx.agents.learner import configs, make_learner  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 
 
@@ -39,9 +39,9 @@ def fake_batch(key, b, t, a):
 
 
 def measure(preset: str, dtype: str, b: int, t: int, updates: int, action_size: int = 6, unroll: int = 1):
-    cfg = make_config(preset, dtype=dtype, batch_size=b, seq_len=t, scan_unroll=unroll)
-    wm, ac, _, opt = model_configs(cfg, action_size, 500)
-    agent = make_learner(wm, ac, opt)
+    cfg = make_config(preset, {"wm.dtype": dtype, "train.batch_size": b, "train.seq_len": t, "wm.unroll": unroll})
+    wm, ac, _ = configs(cfg, action_size, 500)
+    agent = make_learner(wm, ac)
     state = jax.jit(agent.init)(jax.random.PRNGKey(0))
     batch = fake_batch(jax.random.PRNGKey(1), b, t, action_size)
 

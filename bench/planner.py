@@ -22,7 +22,7 @@ import jax.numpy as jnp  # noqa: E402
 
 from bench.common import print_table, save, timed  # noqa: E402
 from bench.flops import matmul_flops  # noqa: E402
-from elvis_mjx.agents.learner import make_learner, model_configs  # noqa: E402
+from elvis_mjx.agents.learner import configs, make_learner  # noqa: E402
 from elvis_mjx.agents.policy import act, init_act_state  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 
@@ -38,11 +38,10 @@ def peak_for(kind: str):
 
 
 def measure(preset, num_envs, modes, samples, horizon, iterations, steps, action_size=6, **kw):
-    cfg = make_config(
-        preset, modes=modes, samples=samples, horizon=horizon, iterations=iterations, num_envs=num_envs, **kw
-    )
-    wm, ac, plan_cfg, opt = model_configs(cfg, action_size, 500)
-    agent = make_learner(wm, ac, opt)
+    given = {"planner.modes": modes, "planner.samples": samples, "planner.horizon": horizon}
+    cfg = make_config(preset, {**given, "planner.iterations": iterations, **kw}, num_envs=num_envs)
+    wm, ac, plan_cfg = configs(cfg, action_size, 500)
+    agent = make_learner(wm, ac)
     st = jax.jit(agent.init)(jax.random.PRNGKey(0))
     a0 = init_act_state(agent.nets, plan_cfg, num_envs)
     obs = jax.random.randint(jax.random.PRNGKey(1), (num_envs, 64, 64, 3), 0, 255).astype(jnp.uint8)

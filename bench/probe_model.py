@@ -90,14 +90,17 @@ def main():
     consts = jnp.linspace(-1.0, 1.0, a.constants)
     b10_one = jax.tree.map(lambda x: x[0], b10)
     score = make_world_model_score(nets, params, carry.agent.norms, b10_one, jax.random.PRNGKey(2))
-    seqs = jnp.broadcast_to(consts[:, None, None], (a.constants, cfg.horizon, tr.task.action_size))
+    seqs = jnp.broadcast_to(consts[:, None, None], (a.constants, cfg.planner.horizon, tr.task.action_size))
     g0 = np.asarray(jax.jit(score)(seqs))
     imgs, reals = [], []
     for c, g in zip(consts.tolist(), g0, strict=True):
         img, real = float(imagined(jnp.float32(c))), float(real_sum(jnp.float32(c)))
         imgs.append(img)
         reals.append(real)
-        print(f"  action {c:+.2f}: imagined {img:7.2f}   real {real:7.2f}   planner G_0 (H={cfg.horizon}) {g:7.3f}")
+        print(
+            f"  action {c:+.2f}: imagined {img:7.2f}   real {real:7.2f}   "
+            f"planner G_0 (H={cfg.planner.horizon}) {g:7.3f}"
+        )
     print(
         f"Spearman rank correlation with the real sums over {a.constants} constant actions: "
         f"planner G_0 {spearman(g0, reals):+.2f}, imagined reward sum {spearman(imgs, reals):+.2f}"

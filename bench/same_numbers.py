@@ -26,26 +26,28 @@ from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.loop import make_trainer  # noqa: E402
 
 VARIANTS = {
-    "elvis_host": dict(agent="elvis", update_placement="host"),
-    "elvis_scan": dict(agent="elvis", update_placement="scan"),
-    "elvis_actor": dict(agent="elvis", planner="none", update_placement="host"),
-    "dreamerv3": dict(agent="dreamerv3", update_placement="host"),
-    "tdmpc2": dict(agent="tdmpc2", update_placement="host"),
+    "elvis_host": {"agent": "elvis", "train.update_placement": "host"},
+    "elvis_scan": {"agent": "elvis", "train.update_placement": "scan"},
+    "elvis_actor": {"agent": "elvis", "planner.enabled": False, "train.update_placement": "host"},
+    "dreamerv3": {"agent": "dreamerv3", "train.update_placement": "host"},
+    "tdmpc2": {"agent": "tdmpc2", "train.update_placement": "host"},
 }
 
 
 def fingerprint(name: str, chunks: int) -> dict:
     cfg = make_config(
         "tiny",
-        task="cartpole_balance",
-        num_envs=4,
-        chunk_steps=10,
-        episode_length=20,
-        seed_steps=40,
-        pretrain_updates=2,
-        eval_episodes=2,
-        replay_capacity=400,
-        **VARIANTS[name],
+        {
+            "task": "cartpole_balance",
+            "num_envs": 4,
+            "chunk_steps": 10,
+            "eval_episodes": 2,
+            "env.episode_length": 20,
+            "train.seed_steps": 40,
+            "train.pretrain_updates": 2,
+            "train.replay_capacity": 400,
+            **VARIANTS[name],
+        },
     )
     tr = make_trainer(cfg)
     carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))

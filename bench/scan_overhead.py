@@ -19,7 +19,7 @@ import jax.numpy as jnp  # noqa: E402
 
 from bench.common import device_line  # noqa: E402
 from elvis_mjx import replay as RB  # noqa: E402
-from elvis_mjx.agents.learner import make_learner, model_configs  # noqa: E402
+from elvis_mjx.agents.learner import configs, make_learner  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 
 
@@ -29,9 +29,9 @@ def main():
     p.add_argument("--repeats", type=int, default=10)
     a = p.parse_args()
     cfg = make_config(a.preset)
-    b, t, n = cfg.batch_size, cfg.seq_len, a.repeats
-    wm_cfg, ac_cfg, _, opt_cfg = model_configs(cfg, 1, 500)
-    agent = make_learner(wm_cfg, ac_cfg, opt_cfg)
+    b, t, n = cfg.train.batch_size, cfg.train.seq_len, a.repeats
+    wm_cfg, ac_cfg, _ = configs(cfg, 1, 500)
+    agent = make_learner(wm_cfg, ac_cfg)
     state = agent.init(jax.random.PRNGKey(0))
     batch = RB.Step(
         obs=jnp.zeros((b, t, 64, 64, 3), jnp.uint8),

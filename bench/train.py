@@ -30,23 +30,22 @@ from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.loop import make_trainer  # noqa: E402
 
 
-def measure(preset, task, agent, ratio, num_envs, chunk, batch_size=None, **kw):
-    base = make_config(preset, task=task, agent=agent, num_envs=num_envs, batch_size=batch_size)
-    upd = max(1, round(ratio * num_envs / (base.batch_size * base.seq_len)))
-    planner = "none" if agent == "dreamerv3" else base.planner
-    cfg = base.replace(
-        updates_per_train=upd,
-        train_every=1,
-        seed_steps=0,
-        chunk_steps=chunk,
-        replay_capacity=max(num_envs * (2 * chunk + base.seq_len + 1), num_envs * 256),
-        planner=planner,
-        **kw,
+def measure(preset, task, agent, ratio, num_envs, chunk, batch_size=None):
+    base = make_config(preset, {"train.batch_size": batch_size}, task=task, agent=agent, num_envs=num_envs)
+    t = base.train
+    upd = max(1, round(ratio * num_envs / (t.batch_size * t.seq_len)))
+    cfg = base.replace(chunk_steps=chunk).set(
+        {
+            "train.updates_per_train": upd,
+            "train.train_every": 1,
+            "train.seed_steps": 0,
+            "train.replay_capacity": max(num_envs * (2 * chunk + t.seq_len + 1), num_envs * 256),
+        }
     )
     tr = make_trainer(cfg)
     carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
     # Warm-up: enough loop steps that the replay holds one sequence per env, plus compile.
-    warm_cfg_steps = max(chunk, cfg.seq_len + 1)
+    warm_cfg_steps = max(chunk, cfg.train.seq_len + 1)
     t = time.perf_counter()
     for _ in range(-(-warm_cfg_steps // chunk)):
         carry, s = tr.run_chunk(carry)  # run_chunk returns host floats: the work is done

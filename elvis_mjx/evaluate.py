@@ -50,7 +50,8 @@ def load_run(run_dir: pathlib.Path, episodes: int, step: int | None = None):
         raise BadInput(str(err)) from err
     if episodes < 1:
         raise BadInput("--episodes must be >= 1")
-    cfg = cfg.replace(eval_episodes=episodes, replay_capacity=cfg.num_envs * (cfg.seq_len + 1), resume=False)
+    small = cfg.num_envs * (cfg.train.seq_len + 1)  # the restored replay is not needed: the least that fits
+    cfg = cfg.replace(eval_episodes=episodes, resume=False).set({"train.replay_capacity": small})
     ckpt = Checkpointer(run_dir / "checkpoints", include_replay=False)
     try:
         if step is not None and step not in ckpt.manager.all_steps():

@@ -41,7 +41,7 @@ def export_policy(trainer, agent_state, meta: dict, platforms: tuple[str, ...] =
 
     def step(leaves, obs, first, key):
         a_state = jax.tree.unflatten(treedef, leaves)
-        action, a_new, _ = agent.act(agent_state, a_state, obs[None], first[None], key, 0.0, False)
+        action, a_new, _ = agent.act(agent_state, a_state, obs[None], first[None], key, False)
         return action[0], jax.tree.leaves(a_new), agent.recon(agent_state, a_new)
 
     specs = (

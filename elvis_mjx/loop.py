@@ -72,11 +72,8 @@ class Trainer:
 
 
 def make_task(cfg: Config) -> tasks.Task:
-    """The run's task: the config's action repeat and frame dropout; its episode length if set."""
-    overrides = dict(action_repeat=cfg.action_repeat, frame_dropout=cfg.frame_dropout)
-    if cfg.episode_length:
-        overrides["episode_length"] = cfg.episode_length
-    return tasks.make(cfg.task, **overrides)
+    """The run's task with the changes of the config's `env` section."""
+    return tasks.make(cfg.task, **cfg.env.overrides())
 
 
 def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, host_updates: bool) -> Callable:
@@ -98,7 +95,7 @@ def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, hos
             belief_stoch=jnp.argmax(carry.act.belief.stoch, -1) if stored else None,
         )
         replay = RB.add(carry.replay, row)
-        seed_phase = carry.env_steps < cfg.seed_steps
+        seed_phase = carry.env_steps < cfg.train.seed_steps
         # The first step after the seed phase first pretrains on the seed data, then acts.
         pretrain_now = (~seed_phase) & (~carry.pretrained) & (RB.size(replay) >= seq_len)
         agent_state, replay = jax.lax.cond(
@@ -112,16 +109,16 @@ def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, hos
             return a, carry.act.replace(prev_action=a)
 
         def policy_act(_):
-            a, st, _ = agent.act(agent_state, carry.act, e.obs, e.first, k_act, cfg.explore_std, True)
+            a, st, _ = agent.act(agent_state, carry.act, e.obs, e.first, k_act, True)
             return a, st
 
         action, act_state = jax.lax.cond(seed_phase, random_act, policy_act, None)
         new_env = env.step(e, action)
         should_train = (
             (~seed_phase)
-            & (carry.loop_steps % cfg.train_every == 0)
+            & (carry.loop_steps % cfg.train.train_every == 0)
             & (RB.size(replay) >= seq_len)
-            & (cfg.updates_per_train > 0)
+            & (cfg.train.updates_per_train > 0)
         )
         if host_updates:  # counted here ("trained"), run after the chunk by run_chunk
             metrics = updates.zeros()
@@ -178,7 +175,7 @@ def make_run_chunk(cfg: Config, chunk: Callable, updates: Updates, host_updates:
     def run_chunk(carry: TrainCarry):
         carry, summary = chunk_jit(carry)
         if host_updates:
-            n = int(summary["train/update_phases"]) * cfg.updates_per_train
+            n = int(summary["train/update_phases"]) * cfg.train.updates_per_train
             # Keys from the carry's key (already advanced by the chunk): resumes stay exact.
             keys = jax.random.split(jax.random.fold_in(carry.key, 1), max(n, 1))
             agent_state, replay, metrics = carry.agent, carry.replay, []
@@ -204,18 +201,19 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
     eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
     agent = agents.make(cfg, task)
     seq_len, n_pretrain = agent.seq_len, cfg.pretrain_update_count
-    host_updates = cfg.update_placement == "host" or (cfg.update_placement == "auto" and devices[0].platform == "cpu")
+    placement = cfg.train.update_placement
+    host_updates = placement == "host" or (placement == "auto" and devices[0].platform == "cpu")
     layout = (cfg.num_envs, task.observation_shape, task.action_size, agent.latent)  # of the replay
     new_replay = lambda capacity: RB.create(capacity, *layout)
-    nbytes = RB.check_fits(cfg.replay_capacity, *layout)
-    updates = make_updates(cfg, agent, jax.eval_shape(lambda: new_replay(cfg.num_envs * (seq_len + 1))))
+    nbytes = RB.check_fits(cfg.train.replay_capacity, *layout)
+    updates = make_updates(cfg.train, agent, jax.eval_shape(lambda: new_replay(cfg.num_envs * (seq_len + 1))))
 
     def init(key) -> TrainCarry:
         k_env, k_agent, key = jax.random.split(key, 3)
         return TrainCarry(
             env=env.reset(k_env),
             act=agent.init_act_state(cfg.num_envs),
-            replay=new_replay(cfg.replay_capacity),
+            replay=new_replay(cfg.train.replay_capacity),
             agent=agent.init(k_agent),
             key=key,
             env_steps=jnp.int32(0),

@@ -29,28 +29,37 @@ from flax import struct
 
 @dataclasses.dataclass(frozen=True)
 class PlannerConfig:
-    horizon: int = 16  # H
-    modes: int = 10  # M (1 = plain MPPI, the no-GMM ablation)
-    samples: int = 64  # K per mode
-    iterations: int = 6  # L
-    temperature: float = 0.5  # τ
-    delta: float = 1e-6  # δ
-    eps: float = 1e-6  # ε added to each mode's variance
-    min_std: float = 0.1
-    max_std: float = 1.0
-    policy_samples_min: int = 0  # actor-sampled candidates in the first mode ...
-    policy_samples_max: int = 0  # ... up to this many in the last (spread linearly, ref. 6..58)
-    select: str = "mean"  # "mean": first action of the best mode's mean (paper); "gumbel": ref code
-    elites: int = 8  # weights use each mode's top-`elites` samples (reference code); 0 = all K (paper)
-    top_k: int = 8  # how many best samples PlanResult keeps for the viewer
+    """GMM-MPPI over the world model (the `planner` section of a run's config; the paper's and the
+    reference code's settings)."""
+
+    enabled: bool = True  # act by planning; false: act with the actor alone, Dreamer-style
+    horizon: int = 16  # planning horizon H
+    modes: int = 10  # GMM modes M (1 = plain MPPI, the no-GMM ablation)
+    samples: int = 64  # samples per mode K
+    iterations: int = 6  # planner iterations L
+    elites: int = 8  # elites per mode used in the weights (the reference code's; 0 = all K, the paper's)
+    temperature: float = 0.5  # planner temperature tau
+    delta: float = 1e-6  # delta in the weights' G / (G* + delta)
+    eps: float = 1e-6  # added to each mode's variance
+    min_std: float = 0.1  # smallest planner std
+    max_std: float = 1.0  # largest planner std
+    policy_samples_min: int = 6  # actor candidates in the first mode (the reference's num_pi_trajs)
+    policy_samples_max: int = 58  # actor candidates in the last mode (spread linearly; reference: samples - 6)
+    select: str = "mean"  # action: mean (first action of the best mode's mean, the paper's) | gumbel (reference)
+    top_k: int = 8  # best samples kept per step for the viewer
     reuse_policy_scores: bool = True  # score the actor's candidates once per call, not per iteration
-    uncertainty_bonus: float = 0.01  # training-time score bonus per normalised gate signal (ref. unc_beta)
-    bonus_depth: float = 0.97  # its per-step decay (reference gamma_depth)
+    uncertainty_bonus: float = 0.01
+    """while training, the planner's score adds this x sum_t bonus_depth^t of the normalised gate signal
+    (optimism where the critics disagree; the reference's unc_beta; 0 = off)"""
+    bonus_depth: float = 0.97  # the bonus's per-step decay (the reference's gamma_depth)
+    explore_std: float = -1.0
+    """std of the Gaussian noise on the executed action while training (-1 = the chosen mode's planner
+    std at its first step, the reference's; 0 = none)"""
 
     def __post_init__(self):
         for name in ("horizon", "modes", "samples", "iterations"):
             if getattr(self, name) < 1:
-                raise ValueError(f"planner {name} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.temperature <= 0:
             raise ValueError("planner temperature must be > 0")
         if not 0 < self.min_std <= self.max_std:
@@ -58,7 +67,10 @@ class PlannerConfig:
         if self.select not in ("mean", "gumbel"):
             raise ValueError(f"select must be 'mean' or 'gumbel', got {self.select!r}")
         if self.policy_samples_max > self.samples or self.policy_samples_min > self.policy_samples_max:
-            raise ValueError("need policy_samples_min <= policy_samples_max <= samples")
+            raise ValueError(
+                f"need policy_samples_min ({self.policy_samples_min}) <= policy_samples_max "
+                f"({self.policy_samples_max}) <= samples ({self.samples})"
+            )
 
     @property
     def alphas(self) -> jax.Array:

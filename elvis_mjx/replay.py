@@ -101,7 +101,8 @@ def check_fits(capacity: int, num_envs: int, obs_shape, action_size, latent=None
     if free is not None and need > headroom * free:
         raise MemoryError(
             f"replay of {capacity} transitions needs {need / 2**30:.1f} GiB but the device (host RAM on the CPU) has "
-            f"{free / 2**30:.1f} GiB free (at most {headroom:.0%} of it may go to replay); lower --replay-capacity"
+            f"{free / 2**30:.1f} GiB free (at most {headroom:.0%} of it may go to replay); "
+            "lower --train.replay-capacity"
         )
     return need
 

@@ -59,7 +59,7 @@ def make_evaluate(agent, eval_env, task, episode_length: int, num_episodes: int)
         def step(c, k):
             e, a_state = c
             k_act, k_img = jax.random.split(k)
-            action, a_new, info = agent.act(agent_state, a_state, e.obs, e.first, k_act, 0.0, False)
+            action, a_new, info = agent.act(agent_state, a_state, e.obs, e.first, k_act, False)
             imagined = None
             if agent.plans:
                 imagined = agent.imagine(agent_state, a_new, info["mean"][0, info["best_mode"][0]], k_img)

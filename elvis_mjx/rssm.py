@@ -10,6 +10,7 @@ Shapes: B batch, T time, D deter, S x C stoch, E embed, A action, F = D + S*C fe
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -22,23 +23,38 @@ from elvis_mjx.networks import MLP, Decoder, Encoder, LayerNormGRU, TwoHot
 
 @dataclasses.dataclass(frozen=True)
 class WorldModelConfig:
-    """Sizes and loss weights of the world model (DreamerV3 'S'-like defaults)."""
+    """Sizes, loss weights and optimiser of the world model (the `wm` section of a run's config;
+    the reference code's settings, DreamerV3 'S'-like sizes)."""
+
+    FROM_TASK: ClassVar[frozenset] = frozenset({"action_size", "image_size"})  # set by the agent's build
 
     action_size: int = 1
     image_size: int = 64
     deter: int = 512  # GRU memory size D
-    stoch: int = 32  # number of categorical latents S
+    stoch: int = 32  # categorical latents S
     classes: int = 32  # classes per latent C
     hidden: int = 512  # MLP width
-    depth: int = 32  # CNN channels of the first layer
+    depth: int = 32  # CNN base channels
     unimix: float = 0.01  # uniform mixture in the latent categoricals
-    num_bins: int = 101  # two-hot bins (symlog space) for reward and values
-    bin_limit: float = 10.0  # bins span [-bin_limit, bin_limit] in symlog space
+    num_bins: int = 101  # two-hot bins for reward and value (symlog space)
+    bin_limit: float = 10.0  # two-hot bins span [-limit, limit] in symlog space
     kl_free: float = 1.0  # free nats per time step (summed over latents)
-    dyn_scale: float = 1.0  # KL(sg(post) || prior) (reference 1.0; DreamerV3 0.5)
-    rep_scale: float = 0.1  # KL(post || sg(prior))
-    dtype: str = "float32"  # compute dtype: "float32" or "bfloat16" (params stay float32)
-    unroll: int = 1  # steps per iteration of the time scans (observe, imagine): same numbers, fewer loop trips
+    dyn_scale: float = 1.0  # weight of the dynamics KL(sg(post) || prior) (reference 1.0; DreamerV3 0.5)
+    rep_scale: float = 0.1  # weight of the representation KL(post || sg(prior))
+    dtype: str = "float32"  # compute dtype: float32 | bfloat16 (params stay float32)
+    unroll: int = 1
+    """time steps per loop iteration in the world model's scans (filtering, imagination, the actor's
+    proposals): the same numbers with fewer, larger loop bodies (a GPU latency lever)"""
+    lr: float = 1e-4  # Adam learning rate
+    eps: float = 1e-8  # Adam epsilon
+    clip: float = 10.0  # global-norm gradient clip
+
+    def __post_init__(self):
+        if self.dtype not in ("float32", "bfloat16"):
+            raise ValueError(f"dtype must be float32 or bfloat16, got {self.dtype!r}")
+        for name in ("num_bins", "unroll"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
     @property
     def feat_size(self) -> int:

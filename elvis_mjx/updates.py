@@ -15,7 +15,49 @@ import jax.numpy as jnp
 
 from elvis_mjx import replay as RB
 from elvis_mjx.agents.base import Agent
-from elvis_mjx.config import Config
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """The replay and the schedule of updates on it (the `train` section of a run's config)."""
+
+    replay_capacity: int = 1_000_000  # replay capacity in transitions (all envs together)
+    batch_size: int = 16  # sequences per update
+    seq_len: int = 64  # sequence length per update
+    seed_steps: int = 5_000  # agent steps (all envs) of uniform random actions before learning
+    pretrain_updates: int = -1
+    """updates on the seed data before the first policy action (world model only for elvis/dreamerv3;
+    -1 = seed_steps x the run's updates per agent step, the reference's seed pretraining; 0 = none)"""
+    train_every: int = 1  # loop steps between update phases
+    updates_per_train: int = 1  # gradient updates per update phase
+    update_placement: str = "auto"
+    """where update phases run: scan (inside the chunk's lax.scan, as docs/DESIGN.md, Data flow) | host
+    (the chunk's due updates as top-level jitted calls right after it; XLA:CPU runs an update ~3x
+    slower inside lax.scan) | auto (host on CPU, scan on GPU/TPU)"""
+    warm_windows: bool = True
+    """replay stores each step's posterior belief and replayed windows start from it (refreshed by
+    every update, as the reference's update_latents_inplace); false: windows start from a zero belief"""
+
+    def __post_init__(self):
+        for name in ("batch_size", "seq_len", "train_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.updates_per_train < 0 or self.seed_steps < 0:
+            raise ValueError("updates_per_train and seed_steps must be >= 0")
+        if self.pretrain_updates < -1:
+            raise ValueError(f"pretrain_updates must be >= -1 (-1 = automatic), got {self.pretrain_updates}")
+        if self.update_placement not in ("auto", "scan", "host"):
+            raise ValueError(f"update_placement must be auto, scan or host, got {self.update_placement!r}")
+
+    def replay_ratio(self, num_envs: int) -> float:
+        """Replayed sequence steps per agent env step."""
+        return self.updates_per_train * self.batch_size * self.seq_len / (self.train_every * num_envs)
+
+    def pretrain_update_count(self, num_envs: int) -> int:
+        """Seed pretraining updates: the explicit count, or seed_steps x updates per agent step."""
+        if self.pretrain_updates >= 0 or self.updates_per_train == 0:
+            return max(self.pretrain_updates, 0)
+        return round(self.seed_steps * self.updates_per_train / (self.train_every * num_envs))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,7 +79,7 @@ def _zeros(names) -> dict:
     return {k: jnp.float32(0.0) for k in names}
 
 
-def make_updates(cfg: Config, agent: Agent, replay_like: RB.Replay) -> Updates:
+def make_updates(cfg: TrainConfig, agent: Agent, replay_like: RB.Replay) -> Updates:
     """`replay_like`: any replay (or its shapes) holding at least one window, to name the metrics."""
 
     def once(agent_state, replay, key, fn=None):

@@ -11,7 +11,7 @@ import dataclasses
 import importlib
 
 from tasks.assets import DOMAINS
-from tasks.base import EnvState, Task, TaskConfig
+from tasks.base import EnvConfig, EnvState, Task, TaskConfig
 
 _DOMAIN_MODULES = DOMAINS  # one module per DMC domain, named as its MJCF file
 _EXTRA_MODULES = ("sand_spray", "toy_reach")
@@ -60,4 +60,4 @@ def make(name: str, **overrides) -> Task:
     return cls(dataclasses.replace(config, **overrides))
 
 
-__all__ = ["EnvState", "Task", "TaskConfig", "names", "make", "default_config", "DMC_TASKS"]
+__all__ = ["EnvConfig", "EnvState", "Task", "TaskConfig", "names", "make", "default_config", "DMC_TASKS"]

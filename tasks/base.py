@@ -60,6 +60,28 @@ class TaskConfig:
             raise ValueError(f"image_size must be >= 8, got {self.image_size}")
 
 
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """What a training run changes of its task's `default_config()` (the `env` section of a run's config)."""
+
+    action_repeat: int = 2  # control steps per agent step
+    episode_length: int = 0  # agent steps per episode (0 = the task's own: 500 for DMC, 150 for sand_spray)
+    frame_dropout: float = 0.0  # probability that an observation frame is blanked
+
+    def __post_init__(self):
+        if self.action_repeat < 1:
+            raise ValueError(f"action_repeat must be >= 1, got {self.action_repeat}")
+        if self.episode_length < 0:
+            raise ValueError(f"episode_length must be >= 0 (0 = the task's own), got {self.episode_length}")
+        if not 0.0 <= self.frame_dropout <= 1.0:
+            raise ValueError("frame_dropout must be in [0, 1]")
+
+    def overrides(self) -> dict:
+        """The `tasks.make` overrides: action repeat and frame dropout, the episode length if set."""
+        out = dict(action_repeat=self.action_repeat, frame_dropout=self.frame_dropout)
+        return out | ({"episode_length": self.episode_length} if self.episode_length else {})
+
+
 @struct.dataclass
 class EnvState:
     """State of ONE environment (add a leading [B] axis for a batch).

@@ -62,8 +62,8 @@ TINY = [
     f"--task={TASK}",
     "--num-envs=4",
     "--chunk-steps=25",
-    "--episode-length=25",
-    "--seed-steps=50",
+    "--env.episode-length=25",
+    "--train.seed-steps=50",
     "--eval-every=200",
     "--checkpoint-every=100",
     "--eval-episodes=2",
@@ -136,7 +136,7 @@ def cartpole_run(tmp_path_factory):
         if x.dtype == np.uint8:
             return rng.integers(0, 256, x.shape, dtype=np.uint8)
         if np.issubdtype(x.dtype, np.integer):
-            return rng.integers(0, trainer.cfg.modes, x.shape).astype(x.dtype)
+            return rng.integers(0, trainer.cfg.planner.modes, x.shape).astype(x.dtype)
         return rng.uniform(-1, 1, x.shape).astype(x.dtype)
 
     recs = jax.tree.map(fill, shapes)

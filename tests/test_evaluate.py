@@ -29,7 +29,7 @@ def test_evaluate_matches_the_runs_own_eval_and_writes_viewer_outputs(full_run, 
     key = jax.random.fold_in(jax.random.PRNGKey(cfg["seed"] + 1), 200)
     _, trainer, step, carry = evaluate.load_run(full_run, cfg["eval_episodes"], 200)
     assert step == 200 and bool(carry.agent.norms.lam.ucb_on) == (
-        logged[-1]["eval/return_mean"] > cfg["ucb_after_return"]
+        logged[-1]["eval/return_mean"] > cfg["ac"]["ucb_after_return"]
     )
     lam = carry.agent.norms.lam.replace(ucb_on=jax.numpy.bool_(False))
     carry = carry.replace(agent=carry.agent.replace(norms=carry.agent.norms.replace(lam=lam)))

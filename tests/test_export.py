@@ -30,7 +30,9 @@ def sand(tmp_path_factory):
     scores every mode and sample exactly 0 and its choices are ties that float rounding breaks,
     differently in two compilations of the same function. Perturbed, the scores differ by margins
     far above rounding, so the two policies must choose alike."""
-    cfg = make_config("tiny", task="sand_spray", num_envs=2, replay_capacity=200, seq_len=8, eval_episodes=1)
+    cfg = make_config(
+        "tiny", {"train.replay_capacity": 200, "train.seq_len": 8}, task="sand_spray", num_envs=2, eval_episodes=1
+    )
     tr = make_trainer(cfg)
     carry = jax.jit(tr.init)(jax.random.PRNGKey(0))
     carry = carry.replace(agent=carry.agent.replace(params=_perturbed(carry.agent.params, jax.random.PRNGKey(9))))
@@ -65,7 +67,7 @@ def test_exported_policy_acts_as_the_in_process_one(sand):
     frames = _episode(tr.task, 6)
     a_state = tr.agent.init_act_state(1)
     key = jax.random.PRNGKey(5)
-    act = jax.jit(lambda st, obs, first, k: tr.agent.act(carry.agent, st, obs, first, k, 0.0, False))
+    act = jax.jit(lambda st, obs, first, k: tr.agent.act(carry.agent, st, obs, first, k, False))
     for t, frame in enumerate(frames):
         key, k = jax.random.split(key)
         want, a_state, info = act(a_state, jnp.asarray(frame)[None], jnp.asarray([t == 0]), k)

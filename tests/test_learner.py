@@ -23,7 +23,7 @@ from elvis_mjx.rssm import (
 from tests.test_tdmpc2 import _two_hot_ce
 
 TINY = WorldModelConfig(action_size=2, deter=16, stoch=4, classes=4, hidden=16, depth=4, num_bins=31, bin_limit=10.0)
-TINY_AC = AC.ActorCriticConfig(horizon=4, critics=3, hidden=16, layers=1)
+TINY_AC = AC.ActorCriticConfig(horizon=4, critics=3, hidden=16, layers=1, discount=0.99)
 
 
 def np_reinforce(mean, std, a, adv, w, eta):
@@ -144,11 +144,11 @@ def test_write_latents_puts_each_posterior_before_the_next_row():
 
 def test_planner_uncertainty_bonus_adds_the_depth_weighted_gate_signal():
     """Training-time optimism (reference unc_beta, gamma_depth): score + b Σ_t 0.97^t norm_t."""
-    from elvis_mjx.agents.learner import OptimConfig, make_learner
+    from elvis_mjx.agents.learner import make_learner
     from elvis_mjx.agents.policy import make_world_model_score
     from elvis_mjx.rssm import features, imagine_actions
 
-    agent = make_learner(TINY, TINY_AC, OptimConfig())
+    agent = make_learner(TINY, TINY_AC)
     st = agent.init(jax.random.PRNGKey(0))
     # Critics that disagree: perturb the heads so the gate signal varies across states.
     params = jax.tree.map(lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(5), x.shape), st.params)
@@ -168,12 +168,12 @@ def test_planner_uncertainty_bonus_adds_the_depth_weighted_gate_signal():
 
 
 def test_scan_unroll_changes_no_number():
-    """--scan-unroll only changes the loop structure: the same update, the same metrics."""
-    from elvis_mjx.agents.learner import OptimConfig, make_learner
+    """--wm.unroll only changes the loop structure: the same update, the same metrics."""
+    from elvis_mjx.agents.learner import make_learner
 
     outs = []
     for unroll in (1, 3):
-        agent = make_learner(dataclasses.replace(TINY, unroll=unroll), TINY_AC, OptimConfig())
+        agent = make_learner(dataclasses.replace(TINY, unroll=unroll), TINY_AC)
         st = agent.init(jax.random.PRNGKey(0))
         st, metrics, _ = jax.jit(agent.update)(st, _batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))
         outs.append((st, metrics))

@@ -107,7 +107,11 @@ def test_nonfinite_update_is_skipped_and_counted(cache_env, placement):
     from elvis_mjx.loop import make_trainer
 
     cfg = make_config(
-        "tiny", task=TASK, num_envs=4, chunk_steps=25, episode_length=25, seed_steps=0, update_placement=placement
+        "tiny",
+        {"env.episode_length": 25, "train.seed_steps": 0, "train.update_placement": placement},
+        task=TASK,
+        num_envs=4,
+        chunk_steps=25,
     )
     tr = make_trainer(cfg)
     assert tr.host_updates == (placement == "host")
@@ -141,9 +145,9 @@ def _digest(folder: pathlib.Path) -> dict:
         (["--task=cheetah_sprint"], "unknown task"),
         (["--num-envs=0"], "num_envs must be positive"),
         (["--steps=0"], "steps must be >= 1"),
-        (["--preset=huge"], "invalid choice"),
-        (["--modes=-1"], "modes must be >= 1"),
-        (["--replay-capacity=1000000000"], "lower --replay-capacity"),
+        (["--preset=huge"], "unknown preset"),
+        (["--planner.modes=-1"], "modes must be >= 1"),
+        (["--train.replay-capacity=1000000000"], "lower --train.replay-capacity"),
     ],
 )
 def test_bad_input_exits_2(args, message, tmp_path, capsys):
@@ -319,13 +323,10 @@ def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_en
 
     cfg = make_config(
         "tiny",
+        {"env.episode_length": 25, "train.seed_steps": 40, "train.pretrain_updates": 3, "train.train_every": 1000},
         task=TASK,
         num_envs=4,
         chunk_steps=10,
-        episode_length=25,
-        seed_steps=40,
-        pretrain_updates=3,
-        train_every=1000,
     )
     tr = make_trainer(cfg)
     carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))

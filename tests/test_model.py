@@ -9,11 +9,11 @@ import pytest
 
 from elvis_mjx import actor_critic as AC
 from elvis_mjx import replay as RB
-from elvis_mjx.agents.learner import OptimConfig, make_learner
+from elvis_mjx.agents.learner import make_learner
 from elvis_mjx.rssm import WorldModelConfig, features, init_world_model, initial_belief, observe, world_model_loss
 
 TINY = WorldModelConfig(action_size=2, deter=32, stoch=4, classes=4, hidden=32, depth=4, num_bins=31)
-TINY_AC = AC.ActorCriticConfig(horizon=5, critics=3, hidden=32, layers=1)
+TINY_AC = AC.ActorCriticConfig(horizon=5, critics=3, hidden=32, layers=1, discount=0.99)
 
 
 def random_batch(key, b=3, t=6, a=2):
@@ -50,7 +50,7 @@ def test_observe_shapes_and_episode_start_resets():
 
 
 def test_losses_and_gradients_finite_and_update_runs():
-    agent = make_learner(TINY, TINY_AC, OptimConfig())
+    agent = make_learner(TINY, TINY_AC)
     state = agent.init(jax.random.PRNGKey(0))
     new_state, metrics, _ = jax.jit(agent.update)(state, random_batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))
     for k, v in metrics.items():
@@ -61,7 +61,7 @@ def test_losses_and_gradients_finite_and_update_runs():
 
 
 def test_nan_batch_is_skipped_and_counted():
-    agent = make_learner(TINY, TINY_AC, OptimConfig())
+    agent = make_learner(TINY, TINY_AC)
     state = agent.init(jax.random.PRNGKey(0))
     batch = random_batch(jax.random.PRNGKey(1))
     batch = batch.replace(reward=batch.reward.at[0, 2].set(jnp.nan))
@@ -102,7 +102,7 @@ def test_free_bits_floor_has_zero_gradient():
 def test_bfloat16_compute_keeps_float32_params():
     import dataclasses
 
-    agent = make_learner(dataclasses.replace(TINY, dtype="bfloat16"), TINY_AC, OptimConfig())
+    agent = make_learner(dataclasses.replace(TINY, dtype="bfloat16"), TINY_AC)
     state = agent.init(jax.random.PRNGKey(0))
     assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(state.params))
     new_state, metrics, _ = jax.jit(agent.update)(state, random_batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2))

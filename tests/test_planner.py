@@ -10,6 +10,9 @@ import numpy as np
 
 from elvis_mjx.planner import PlannerConfig, PlannerState, mode_weights, next_state, plan, shift
 
+# The analytic objectives have no actor to propose candidates.
+NO_ACTOR = dict(policy_samples_min=0, policy_samples_max=0)
+
 
 def bowl(target):
     return lambda a: -jnp.sum((a - target) ** 2, axis=(-2, -1))
@@ -36,7 +39,7 @@ def _run(score, cfg, key, steps=1, action_size=1):
 
 def test_quadratic_bowl_is_solved():
     target = jnp.array([[0.3, -0.5], [0.1, 0.2], [-0.4, 0.6], [0.0, 0.25]])
-    cfg = PlannerConfig(horizon=4, modes=4, samples=256, iterations=30, min_std=1e-3)
+    cfg = PlannerConfig(horizon=4, modes=4, samples=256, iterations=30, min_std=1e-3, **NO_ACTOR)
     res = jax.jit(lambda k: _run(bowl(target), cfg, k, action_size=2))(jax.random.PRNGKey(0))
     err = np.abs(np.asarray(res.mean[res.best_mode]) - np.asarray(target)).max()
     assert err < 1e-2, err
@@ -45,7 +48,7 @@ def test_quadratic_bowl_is_solved():
 
 def test_bimodal_gmm_finds_an_optimum_where_unimodal_averages():
     def success_rate(modes):
-        cfg = PlannerConfig(horizon=3, modes=modes, samples=64, iterations=6, temperature=0.5)
+        cfg = PlannerConfig(horizon=3, modes=modes, samples=64, iterations=6, temperature=0.5, **NO_ACTOR)
         run = jax.jit(jax.vmap(lambda k: plan(bimodal, PlannerState.create(cfg, 1), jnp.zeros((3, 1)), k, cfg).action))
         actions = run(jax.random.split(jax.random.PRNGKey(42), 100))
         return float(jnp.mean(bump(actions[:, 0]) >= 0.95))
@@ -69,7 +72,7 @@ def test_all_negative_scores_keep_the_best_sample_heaviest():
     assert np.asarray(naive)[0].argmax() != 1
     # and with negative scores the planner still descends a shifted bowl
     target = jnp.full((3, 1), 0.4)
-    cfg = PlannerConfig(horizon=3, modes=2, samples=128, iterations=20, min_std=1e-3)
+    cfg = PlannerConfig(horizon=3, modes=2, samples=128, iterations=20, min_std=1e-3, **NO_ACTOR)
     res = _run(lambda a: bowl(target)(a) - 1.0, cfg, jax.random.PRNGKey(1))
     np.testing.assert_allclose(np.asarray(res.action), [0.4], atol=2e-2)
 
@@ -79,7 +82,7 @@ def test_warm_start_shifts_means_by_one_step():
     out = np.asarray(shift(mean))
     np.testing.assert_array_equal(out[:, :-1], np.asarray(mean)[:, 1:])
     np.testing.assert_array_equal(out[:, -1], np.asarray(mean)[:, -1])
-    cfg = PlannerConfig(horizon=4, modes=2, samples=16, iterations=2)
+    cfg = PlannerConfig(horizon=4, modes=2, samples=16, iterations=2, **NO_ACTOR)
     res = plan(bimodal, PlannerState.create(cfg, 1), jnp.zeros((4, 1)), jax.random.PRNGKey(0), cfg)
     st = next_state(res)
     np.testing.assert_array_equal(np.asarray(st.mean[:, :-1]), np.asarray(res.mean[:, 1:]))
@@ -106,7 +109,7 @@ def test_same_key_same_result_and_vmap_over_envs_matches_loop():
 
 
 def test_gumbel_selection_returns_an_elite_first_action():
-    cfg = PlannerConfig(horizon=2, modes=2, samples=32, iterations=4, select="gumbel", elites=4)
+    cfg = PlannerConfig(horizon=2, modes=2, samples=32, iterations=4, select="gumbel", elites=4, **NO_ACTOR)
     res = plan(bimodal, PlannerState.create(cfg, 1), jnp.zeros((2, 1)), jax.random.PRNGKey(5), cfg)
     assert float(bump(res.action[0])) > 0.5
 

@@ -140,11 +140,11 @@ def test_train_cli_runs_on_sand_spray(tmp_path):
             "--num-envs=2",
             "--steps=100",
             "--chunk-steps=25",
-            "--episode-length=25",
-            "--seed-steps=40",
+            "--env.episode-length=25",
+            "--train.seed-steps=40",
             # The task through the loop, acting and eval (its own metrics, its rollout extras), not
             # learning: no update is compiled (the updates are task-agnostic, tested in test_loop).
-            "--updates-per-train=0",
+            "--train.updates-per-train=0",
             "--eval-episodes=1",
             "--video=false",
             "--progress=false",

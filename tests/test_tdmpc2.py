@@ -19,7 +19,7 @@ sys.path.insert(0, str(ROOT))
 from elvis_mjx.agents import tdmpc2 as TD  # noqa: E402
 from tests.conftest import run_train  # noqa: E402
 
-SMALL = TD.TDMPC2Config(action_size=2, channels=4, hidden=32, num_q=3, num_bins=21, shift_pad=0)
+SMALL = TD.TDMPC2Config(action_size=2, channels=4, hidden=32, num_q=3, num_bins=21, shift_pad=0, discount=0.99)
 
 
 def test_frame_stacks_repeat_an_episodes_first_frame():
@@ -117,7 +117,7 @@ def _mppi(value_fn, cfg, key, steps=1, h=4, a_dim=2):
 
 def test_mppi_solves_a_quadratic_bowl():
     target = jnp.array([[0.3, -0.5], [0.1, 0.2], [-0.4, 0.6], [0.0, 0.25]])
-    cfg = TD.TDMPC2Config(action_size=2)  # published planner: 512 samples, 64 elites, 6 iterations
+    cfg = TD.TDMPC2Config(action_size=2, discount=0.99)  # published planner: 512 samples, 64 elites, 6 iterations
     action, mean, std = jax.jit(lambda k: _mppi(lambda a, _: -5.0 * jnp.sum((a - target) ** 2, (-2, -1)), cfg, k))(
         jax.random.PRNGKey(0)
     )
@@ -129,7 +129,7 @@ def test_mppi_solves_a_quadratic_bowl():
 
 
 def test_mppi_warm_start_and_policy_candidates():
-    cfg = TD.TDMPC2Config(action_size=1, num_samples=64, num_elites=8, num_pi_trajs=4, iterations=1)
+    cfg = TD.TDMPC2Config(action_size=1, num_samples=64, num_elites=8, num_pi_trajs=4, iterations=1, discount=0.99)
     # One policy candidate is the optimum (all +0.9) on an objective sampling cannot hit by chance.
     value = lambda a, _: -1000.0 * jnp.sum((a - 0.9) ** 2, (-2, -1))
     pi = jnp.concatenate([jnp.full((1, 3, 1), 0.9), jnp.full((3, 3, 1), -0.9)], 0)

@@ -172,7 +172,7 @@ class Viewer:
     def _build_scene(self, task_name: str, cfg: dict):
         import tasks
 
-        self.task = tasks.make(task_name, action_repeat=cfg.get("action_repeat", 2))
+        self.task = tasks.make(task_name, action_repeat=cfg.get("env", {}).get("action_repeat", 2))
         # A task on a MuJoCo model is posed by its kinematics; one without (sand_spray) is drawn from
         # what its rollout extras carry (a heightmap and the nozzle's position).
         model = getattr(self.task, "mj_model", None)

@@ -7,7 +7,7 @@ reads an agent's networks or configs (docs/DESIGN.md, Contracts).
     state = agent.init(key)                                         # AgentState
     state, metrics, posts = agent.update(state, batch, key)         # batch: replay.Batch [B, T]
     a_state = agent.init_act_state(num_envs)                        # has prev_action [N, A]
-    action, a_state, info = agent.act(state, a_state, obs, first, key, explore_std, stochastic)
+    action, a_state, info = agent.act(state, a_state, obs, first, key, explore)
 
 A non-finite loss or gradient skips the whole update (`guarded_step`): parameters and optimiser
 states are kept and the skip is counted, so a NaN never reaches a checkpoint.
@@ -44,8 +44,9 @@ class Agent:
     update(state, batch, key) -> (state, metrics {name: f32 []}, posteriors Belief [T, B] or None)
     pretrain(state, batch, key) -> the same, for the seed-data pretraining
     init_act_state(n) -> per-env acting state pytree [n, ...] with `prev_action` [n, A]
-    act(state, act_state, obs, first [N], key, explore_std, stochastic) -> (action [N, A], act_state,
-        info: the planner's PlanResult fields per env when `plans`, else {})
+    act(state, act_state, obs, first [N], key, explore: bool) -> (action [N, A], act_state,
+        info: the planner's PlanResult fields per env when `plans`, else {}); `explore` while training
+        (sampling and exploration noise as the agent's config sets them), not in evaluation
     recon(state, act_state) -> uint8 [64, 64, 3]: env 0's reconstruction (zeros without a decoder)
     imagine(state, act_state, actions [H, A], key) -> uint8 [H, 64, 64, 3] of env 0, or None
     note_eval(state, mean_return) -> state: what an agent learns from an evaluation's mean return

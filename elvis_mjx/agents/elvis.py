@@ -3,9 +3,13 @@ the world model (or by the actor alone with `--planner none`), all as the run's 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from elvis_mjx.agents import learner
 from elvis_mjx.agents.base import Agent
-from elvis_mjx.config import Config
+
+if TYPE_CHECKING:
+    from elvis_mjx.config import Config
 
 
 def make(cfg: Config, task) -> Agent:

@@ -2,10 +2,10 @@
 
 World model, actor and critics (one or an ensemble, λ fixed or UCB-gated) learn together in one
 jittable update; acting is `policy` (posterior update, then GMM-MPPI or the actor alone).
-`build(cfg, task, ...)` makes the loop's Agent from the run's config; `agents.elvis` and
+`build(cfg, task)` makes the loop's Agent from the run's config; `agents.elvis` and
 `agents.dreamerv3` are the two settings of it.
 
-    learner = make_learner(wm_cfg, ac_cfg, opt_cfg)
+    learner = make_learner(wm_cfg, ac_cfg)
     state = learner.init(key)
     state, metrics, posts = learner.update(state, batch, key)    # batch: replay.Step [B, T]
     state, metrics, posts = learner.pretrain(state, batch, key)  # the world model alone
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +26,6 @@ from elvis_mjx import planner as P
 from elvis_mjx import returns as R
 from elvis_mjx.agents import policy
 from elvis_mjx.agents.base import Agent, AgentState, guarded_step, to_uint8
-from elvis_mjx.config import Config
 from elvis_mjx.rssm import (
     Belief,
     WorldModel,
@@ -36,16 +36,8 @@ from elvis_mjx.rssm import (
     world_model_loss,
 )
 
-
-@dataclasses.dataclass(frozen=True)
-class OptimConfig:
-    wm_lr: float = 1e-4
-    actor_lr: float = 3e-5
-    critic_lr: float = 3e-5
-    wm_clip: float = 10.0  # global-norm gradient clipping (reference grad_clip_norm, each part its own)
-    ac_clip: float = 10.0
-    eps: float = 1e-8
-    actor_eps: float = 1e-5  # the reference's actor Adam epsilon
+if TYPE_CHECKING:  # the run's config nests this package's configs
+    from elvis_mjx.config import Config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,18 +49,13 @@ class Learner:
     pretrain: Callable  # the same for the world model alone (seed pretraining)
 
 
-def make_learner(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig, opt_cfg: OptimConfig) -> Learner:
+def make_learner(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig) -> Learner:
     nets = AC.make_nets(wm_cfg, ac_cfg)
+    adam = lambda clip, lr, eps: optax.chain(optax.clip_by_global_norm(clip), optax.adam(lr, eps=eps))  # noqa: E731
     optims = {
-        "wm": optax.chain(optax.clip_by_global_norm(opt_cfg.wm_clip), optax.adam(opt_cfg.wm_lr, eps=opt_cfg.eps)),
-        "actor": optax.chain(
-            optax.clip_by_global_norm(opt_cfg.ac_clip),
-            optax.adam(opt_cfg.actor_lr, eps=opt_cfg.actor_eps),
-        ),
-        "critic": optax.chain(
-            optax.clip_by_global_norm(opt_cfg.ac_clip),
-            optax.adam(opt_cfg.critic_lr, eps=opt_cfg.eps),
-        ),
+        "wm": adam(wm_cfg.clip, wm_cfg.lr, wm_cfg.eps),
+        "actor": adam(ac_cfg.clip, ac_cfg.lr, ac_cfg.actor_eps),
+        "critic": adam(ac_cfg.clip, ac_cfg.lr, ac_cfg.eps),
     }
 
     def init(key) -> AgentState:
@@ -148,54 +135,11 @@ def make_learner(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig, opt_cfg
     return Learner(nets, optims, init, update, pretrain)
 
 
-def model_configs(cfg: Config, action_size: int, episode_length: int):
-    """The run's config -> (WorldModelConfig, ActorCriticConfig, PlannerConfig, OptimConfig)."""
-    wm = WorldModelConfig(
-        action_size=action_size,
-        deter=cfg.deter,
-        stoch=cfg.stoch,
-        classes=cfg.classes,
-        hidden=cfg.hidden,
-        depth=cfg.depth,
-        num_bins=cfg.num_bins,
-        bin_limit=cfg.bin_limit,
-        dyn_scale=cfg.kl_dyn_scale,
-        dtype=cfg.dtype,
-        unroll=cfg.scan_unroll,
-    )
-    ac = AC.ActorCriticConfig(
-        horizon=cfg.imag_horizon,
-        critics=cfg.critics,
-        hidden=cfg.head_hidden,
-        discount=cfg.effective_discount(episode_length),
-        rho=cfg.rho,
-        lambda_mode=cfg.lambda_mode,
-        lambda_fixed=cfg.lambda_fixed,
-        lambda_schedule=cfg.lambda_schedule,
-        lambda_min=cfg.lambda_min,
-        lambda_max=cfg.lambda_max,
-        ucb_beta=cfg.ucb_beta,
-        actor_grad=cfg.actor_grad,
-        entropy=cfg.entropy,
-        slow_critic_rate=cfg.slow_critic_rate,
-    )
-    plan = P.PlannerConfig(
-        horizon=cfg.horizon,
-        modes=cfg.modes,
-        samples=cfg.samples,
-        iterations=cfg.iterations,
-        temperature=cfg.temperature,
-        min_std=cfg.min_std,
-        max_std=cfg.max_std,
-        elites=cfg.elites,
-        uncertainty_bonus=cfg.uncertainty_bonus,
-        policy_samples_min=cfg.policy_samples_min,
-        policy_samples_max=cfg.policy_samples_max,
-    )
-    opt = OptimConfig(
-        wm_lr=cfg.wm_lr, actor_lr=cfg.ac_lr, critic_lr=cfg.ac_lr, wm_clip=cfg.wm_clip, ac_clip=cfg.ac_clip
-    )
-    return wm, ac, plan, opt
+def configs(cfg: Config, action_size: int, episode_length: int):
+    """The run's world-model, actor-critic and planner sections, completed from the task (its action
+    size; the discount from its episode length when the config leaves it at 0)."""
+    wm = dataclasses.replace(cfg.wm, action_size=action_size)
+    return wm, cfg.ac.for_episodes(episode_length), cfg.planner
 
 
 @dataclasses.dataclass(frozen=True)
@@ -206,22 +150,19 @@ class Parts:
     wm_cfg: WorldModelConfig
     ac_cfg: AC.ActorCriticConfig
     plan_cfg: P.PlannerConfig
-    opt_cfg: OptimConfig
 
 
-def build(cfg: Config, task, ac_changes: dict | None = None, use_planner: bool | None = None) -> Agent:
-    """The agent from the run's config; `ac_changes` replace actor-critic settings and `use_planner`
-    overrides `cfg.planner` (how DreamerV3 is ELVIS without its additions)."""
-    wm_cfg, ac_cfg, plan_cfg, opt_cfg = model_configs(cfg, task.action_size, task.episode_length)
-    ac_cfg = dataclasses.replace(ac_cfg, **(ac_changes or {}))
-    learner = make_learner(wm_cfg, ac_cfg, opt_cfg)
+def build(cfg: Config, task) -> Agent:
+    """The agent from the run's config (ELVIS and DreamerV3 differ only in it: `config.AGENT_PRESETS`)."""
+    wm_cfg, ac_cfg, plan_cfg = configs(cfg, task.action_size, task.episode_length)
+    learner = make_learner(wm_cfg, ac_cfg)
     nets = learner.nets
-    use_planner = cfg.planner == "gmm" if use_planner is None else use_planner
+    use_planner = plan_cfg.enabled
 
-    def act(st, a_st, obs, first, key, explore_std, stochastic):
-        return policy.act(
-            nets, plan_cfg, use_planner, st.params, st.norms, a_st, obs, first, key, explore_std, stochastic
-        )
+    def act(st, a_st, obs, first, key, explore: bool):
+        """While training (`explore`) the actor samples and the planner adds its bonus and noise."""
+        noise = plan_cfg.explore_std if explore else 0.0
+        return policy.act(nets, plan_cfg, use_planner, st.params, st.norms, a_st, obs, first, key, noise, explore)
 
     def recon(st, a_st):
         feat0 = features(jax.tree.map(lambda x: x[0], a_st.belief))
@@ -236,7 +177,7 @@ def build(cfg: Config, task, ac_changes: dict | None = None, use_planner: bool |
         """The λ gate switches from the critics' relative spread to UCB once an eval's mean return
         exceeds `ucb_after_return` (the reference's ucb_auto_ep_return), for good."""
         lam = st.norms.lam
-        on = jnp.logical_or(lam.ucb_on, jnp.bool_(mean_return > cfg.ucb_after_return))
+        on = jnp.logical_or(lam.ucb_on, jnp.bool_(mean_return > ac_cfg.ucb_after_return))
         return st.replace(norms=st.norms.replace(lam=lam.replace(ucb_on=on)))
 
     return Agent(
@@ -248,10 +189,10 @@ def build(cfg: Config, task, ac_changes: dict | None = None, use_planner: bool |
         recon=recon,
         imagine=imagine,
         note_eval=note_eval,
-        batch_size=cfg.batch_size,
-        seq_len=cfg.seq_len,
+        batch_size=cfg.train.batch_size,
+        seq_len=cfg.train.seq_len,
         # Each step's posterior belief is stored so that replayed windows start warm.
-        latent=(wm_cfg.deter, wm_cfg.stoch) if cfg.warm_windows else None,
+        latent=(wm_cfg.deter, wm_cfg.stoch) if cfg.train.warm_windows else None,
         plans=use_planner,
-        parts=Parts(nets, wm_cfg, ac_cfg, plan_cfg, opt_cfg),
+        parts=Parts(nets, wm_cfg, ac_cfg, plan_cfg),
     )

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import TYPE_CHECKING, ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -38,50 +39,56 @@ from flax import struct
 
 from elvis_mjx import returns as R
 from elvis_mjx.agents.base import Agent, AgentState, guarded_step
-from elvis_mjx.config import Config, episode_discount
 from elvis_mjx.networks import TwoHot, ensemble
+
+if TYPE_CHECKING:  # the run's config nests this module's TDMPC2Config
+    from elvis_mjx.config import Config
 
 
 @dataclasses.dataclass(frozen=True)
 class TDMPC2Config:
-    """TD-MPC2's published defaults (its `config.yaml`) where they apply to 64x64 pixels."""
+    """TD-MPC2's published defaults (its `config.yaml`) where they apply to 64x64 pixels (the
+    `tdmpc2` section of a run's config)."""
+
+    FROM_TASK: ClassVar[frozenset] = frozenset({"action_size"})  # set by `make`
 
     action_size: int = 1
     frames: int = 3  # stacked frames per observation
     channels: int = 32  # encoder conv channels (latent = 4 * 4 * channels = 512)
-    simnorm_dim: int = 8
+    simnorm_dim: int = 8  # SimNorm group size
     hidden: int = 512  # MLP width
-    num_q: int = 5
-    num_bins: int = 101
+    num_q: int = 5  # Q heads
+    num_bins: int = 101  # two-hot bins for reward and value
     vmax: float = 10.0  # bins span [-vmax, vmax] in symlog space
     horizon: int = 3  # model and planning horizon
     rho: float = 0.5  # temporal loss weight
-    consistency_coef: float = 20.0
-    reward_coef: float = 0.1
-    value_coef: float = 0.1
-    entropy_coef: float = 1e-4
-    discount: float = 0.99  # TD-MPC2's heuristic for 500-step episodes: (500/5 - 1) / (500/5)
+    consistency_coef: float = 20.0  # weight of the latent consistency loss
+    reward_coef: float = 0.1  # weight of the reward loss
+    value_coef: float = 0.1  # weight of the value loss
+    entropy_coef: float = 1e-4  # policy entropy bonus
+    discount: float = 0.0  # discount (0 = TD-MPC2's heuristic from the episode length: 0.99 for 500 steps)
     tau: float = 0.01  # target-Q EMA rate
-    lr: float = 3e-4
-    enc_lr_scale: float = 0.3
-    grad_clip: float = 20.0
-    log_std_min: float = -10.0
-    log_std_max: float = 2.0
+    lr: float = 3e-4  # Adam learning rate
+    enc_lr_scale: float = 0.3  # the encoder's learning-rate factor
+    grad_clip: float = 20.0  # global-norm gradient clip
+    log_std_min: float = -10.0  # the policy's smallest log-std
+    log_std_max: float = 2.0  # the policy's largest log-std
     shift_pad: int = 3  # random-shift augmentation while training (TD-MPC2: 64 // 21)
-    # planner
-    num_samples: int = 512
-    num_elites: int = 64
-    num_pi_trajs: int = 24
-    iterations: int = 6
-    temperature: float = 0.5
-    min_std: float = 0.05
-    max_std: float = 2.0
+    num_samples: int = 512  # MPPI samples per step
+    num_elites: int = 64  # MPPI elites
+    num_pi_trajs: int = 24  # policy-prior trajectories among the samples
+    iterations: int = 6  # MPPI iterations
+    temperature: float = 0.5  # MPPI temperature
+    min_std: float = 0.05  # smallest MPPI std
+    max_std: float = 2.0  # largest MPPI std
 
     def __post_init__(self):
         if not 0 < self.num_elites <= self.num_samples or self.num_pi_trajs >= self.num_samples:
             raise ValueError("need 0 < num_elites <= num_samples and num_pi_trajs < num_samples")
         if self.horizon < 1 or self.frames < 1 or self.num_q < 2:
             raise ValueError("need horizon >= 1, frames >= 1, num_q >= 2")
+        if self.discount < 0 or self.discount >= 1:
+            raise ValueError(f"discount must be in [0, 1) (0 = from the episode length), got {self.discount}")
 
     @property
     def latent(self) -> int:
@@ -460,40 +467,26 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
     return TDMPC2Agent(cfg, model, optim, pi_optim, init, update, update, init_act_state, act)
 
 
-def config_from(cfg: Config, action_size: int, episode_length: int) -> TDMPC2Config:
-    """TD-MPC2's published settings, sized by the run's config: width, conv channels, planner
-    iterations and Q heads follow `hidden`, `depth`, `iterations`, `critics`; its samples follow
-    `tdmpc2_samples` (elites 1/8 and policy trajectories 3/64 of them, its published ratios); the
-    discount is its episode-length heuristic."""
-    n = cfg.tdmpc2_samples
-    return TDMPC2Config(
-        action_size=action_size,
-        hidden=cfg.hidden,
-        channels=cfg.depth,
-        num_q=max(cfg.critics, 2),
-        iterations=cfg.iterations,
-        num_samples=n,
-        num_elites=max(1, n // 8),
-        num_pi_trajs=max(1, round(n * 3 / 64)),
-        discount=episode_discount(episode_length),
-    )
-
-
 def make(cfg: Config, task) -> Agent:
     """TD-MPC2 on the run's task. Its updates take windows of horizon + 1 steps, so it samples as
     many of them as cover the replayed steps of ELVIS's batch_size x seq_len."""
-    td = make_tdmpc2(config_from(cfg, task.action_size, task.episode_length))
+    own = cfg.tdmpc2
+    td = make_tdmpc2(
+        dataclasses.replace(
+            own, action_size=task.action_size, discount=own.discount or R.episode_discount(task.episode_length)
+        )
+    )
     c = td.cfg
     return Agent(
         init=td.init,
         update=td.update,
         pretrain=td.pretrain,
         init_act_state=td.init_act_state,
-        act=lambda st, a_st, obs, first, key, explore_std, stochastic: td.act(st, a_st, obs, first, key, stochastic),
+        act=td.act,
         recon=lambda st, a_st: jnp.zeros(task.observation_shape, jnp.uint8),  # no decoder
         imagine=lambda st, a_st, seq, key: None,
         note_eval=lambda st, mean_return: st,
-        batch_size=max(1, cfg.batch_size * cfg.seq_len // (c.horizon + 1)),
+        batch_size=max(1, cfg.train.batch_size * cfg.train.seq_len // (c.horizon + 1)),
         seq_len=c.seq_len,
         latent=None,
         plans=True,
