@@ -35,10 +35,6 @@ def main(argv: list[str] | None = None) -> int:
 
     v = Viewer(args.run_dir, port=0)
     try:
-        if args.episode:
-            v.episode.value = args.episode
-        v.slider.value = args.step
-        v.show_step(args.step)
         with sync_playwright() as pw:
             browser = pw.chromium.launch(
                 executable_path=chromium, headless=True, args=["--no-sandbox", "--enable-unsafe-swiftshader"]
@@ -46,12 +42,22 @@ def main(argv: list[str] | None = None) -> int:
             page = browser.new_page(viewport={"width": 1280, "height": 800})
             page.goto(v.url)
             page.wait_for_selector("canvas", timeout=60_000)
+            t = time.time()
+            while not v.views and time.time() - t < 30:  # the page's own view (viewer.app.View)
+                time.sleep(0.1)
+            view = next(iter(v.views.values()))
+            if args.episode:
+                view.episode.value = args.episode
+                view.load_episode()
+            step = min(args.step, int(view.slider.max))
+            view.slider.value = step
+            view.show_step(step)
             time.sleep(4.0)  # the scene, images and charts arrive over the websocket, then draw
             page.screenshot(path=str(args.out))
             browser.close()
     finally:
         v.close()
-    print(f"wrote {args.out} ({v.episode.value}, step {v.step})")
+    print(f"wrote {args.out} ({view.episode_name}, step {view.step})")
     return 0
 
 

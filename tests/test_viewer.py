@@ -1,6 +1,6 @@
 """The viewer over a tiny run's outputs, in a real headless Chromium (Debian's, driven by Playwright).
 
-Set ELVIS_DOCS_SCREENSHOT=PATH to also save the screenshot (the README's picture comes from here).
+Set ELVIS_DOCS_SCREENSHOT=PATH to also save the screenshot.
 """
 
 from __future__ import annotations
@@ -25,8 +25,16 @@ def _wait(cond, timeout=30.0, what="condition"):
     raise AssertionError(f"timed out waiting for {what}")
 
 
+def _open(run):
+    """A viewer and a view on the server's own GUI and scene (no browser needed)."""
+    from viewer.app import Viewer
+
+    app = Viewer(run, port=0)
+    return app, app.add_view(app.server.gui, app.server.scene)
+
+
 @pytest.fixture
-def viewer(cartpole_run):
+def app(cartpole_run):
     from viewer.app import Viewer
 
     v = Viewer(cartpole_run, port=0)
@@ -35,86 +43,98 @@ def viewer(cartpole_run):
 
 
 def test_viewer_reports_a_missing_run_and_keeps_serving(tmp_path):
-    from viewer.app import Viewer
-
-    v = Viewer(tmp_path / "missing", port=0)
+    app, view = _open(tmp_path / "missing")
     try:
-        assert "does not exist" in v.status.content
+        assert "does not exist" in view.status.content
         (tmp_path / "missing").mkdir()
         (tmp_path / "missing" / "config.json").write_text("{not json")
-        v.reload()
-        assert "unreadable" in v.status.content
+        app.reload()
+        assert "unreadable" in view.status.content
     finally:
-        v.close()
+        app.close()
 
 
-def test_viewer_scene_modes_and_corrupt_rollout(viewer, cartpole_run, tmp_path):
-    assert len(viewer.geom_handles) >= 4  # cartpole: floor, rails, cart, pole, ...
-    assert sorted(viewer.mode_handles) == [-1, 0, 1, 2]  # tiny preset: 3 modes, one path each, the halo
-    before = {k: np.array(h.position) for k, h in viewer.geom_handles.items()}
-    viewer.show_step(20)
-    after = {k: np.array(h.position) for k, h in viewer.geom_handles.items()}
-    assert any(not np.allclose(before[k], after[k]) for k in before)
-    # A corrupt rollout is reported; the previous episode stays usable.
-    bad = cartpole_run / "rollouts" / "eval_999999999.npz"
-    bad.write_bytes(b"not an npz")
+def test_viewer_scene_modes_and_corrupt_rollout(cartpole_run):
+    app, view = _open(cartpole_run)
     try:
-        viewer.reload()
-        viewer.episode.value = bad.stem
-        viewer._load_episode()
-        assert "not a readable rollout" in viewer.status.content and viewer.rollout is None
-        # One holding Python objects: named as such, with no hint to load it unsafely.
-        np.savez(bad, qpos=np.array([object()], dtype=object))
-        viewer._load_episode()
-        assert "holds Python objects" in viewer.status.content and "unsafe" not in viewer.status.content
+        assert len(view.geom_handles) >= 4  # cartpole: floor, rails, cart, pole, ...
+        assert sorted(view.mode_handles) == [-1, 0, 1, 2]  # tiny preset: 3 modes, one path each, the halo
+        before = {k: np.array(h.position) for k, h in view.geom_handles.items()}
+        view.show_step(20)
+        after = {k: np.array(h.position) for k, h in view.geom_handles.items()}
+        assert any(not np.allclose(before[k], after[k]) for k in before)
+        # A corrupt rollout is reported; the previous episode stays usable.
+        bad = cartpole_run / "rollouts" / "eval_999999999.npz"
+        bad.write_bytes(b"not an npz")
+        try:
+            app.reload()
+            view.episode.value = bad.stem
+            view.load_episode()
+            assert "not a readable rollout" in view.status.content and view.ro is None
+            # One holding Python objects: named as such, with no hint to load it unsafely.
+            time.sleep(0.01)  # a new modification time: the file is read again
+            np.savez(bad, qpos=np.array([object()], dtype=object))
+            view.load_episode()
+            assert "holds Python objects" in view.status.content and "unsafe" not in view.status.content
+        finally:
+            bad.unlink()
+        app.reload()
+        assert view.ro is not None and view.episode.value != bad.stem
     finally:
-        bad.unlink()
-    viewer.reload()
-    assert viewer.rollout is not None and viewer.episode.value != bad.stem
+        app.close()
 
 
 def test_viewer_opens_on_the_newest_episode_and_its_curves_have_points(cartpole_run, tmp_path):
     from elvis_mjx.outputs import read_metrics
-    from viewer.app import Viewer
 
     run = tmp_path / "run"
     shutil.copytree(cartpole_run, run)
     newest = sorted((run / "rollouts").glob("eval_*.npz"))[-1]
     shutil.copyfile(newest, run / "rollouts" / "eval_000000001.npz")  # an older episode beside it
-    v = Viewer(run, port=0)
+    app, view = _open(run)
     try:
-        assert len(v.episode.options) >= 2 and v.episode.value == newest.stem
-        v.refresh_curves()
+        assert len(view.episode.options) >= 2 and view.episode.value == newest.stem
         rows = read_metrics(run / "metrics.jsonl")
-        for key, chart in v.curves.items():
+        for key, chart in view.curves.items():
             x, y = (np.asarray(a, float) for a in chart.data)
             want = [r["step"] for r in rows if key in r and r.get("train/episodes", 1) > 0]
             assert sorted(set(x)) == want and np.all(np.isfinite(y)), key  # no NaN gap reaches uPlot
             assert chart.scales["x"]["time"] is False  # agent steps, not 1970 clock times
         # A new eval arrives while the newest is shown: the picker follows it.
         shutil.copyfile(newest, run / "rollouts" / "eval_000000300.npz")
-        v.reload()
-        assert v.episode.value == "eval_000000300"
+        app.reload()
+        assert view.episode.value == "eval_000000300"
     finally:
-        v.close()
+        app.close()
 
 
 def test_viewer_reports_a_bad_asset_folder_once(cartpole_run, tmp_path, monkeypatch, capsys):
-    from viewer.app import Viewer
-
     monkeypatch.setenv("ELVIS_ASSETS", str(tmp_path / "nonexistent"))
-    v = Viewer(cartpole_run, port=0)
+    app, view = _open(cartpole_run)
     try:
         for _ in range(3):
-            v.reload()
+            app.reload()
+        assert "cannot build the scene" in view.status.content
     finally:
-        v.close()
+        app.close()
     printed = [line for line in capsys.readouterr().out.splitlines() if line.startswith("viewer:")]
     assert len(printed) == 1 and "cannot build the scene" in printed[0], printed
 
 
+def test_viewer_exports_an_episode_without_touching_the_views(cartpole_run):
+    app, view = _open(cartpole_run)
+    try:
+        view.show_step(5)
+        poses = {k: np.array(h.position) for k, h in view.geom_handles.items()}
+        path = app.export(view.episode_name)
+        assert path.exists() and path.stat().st_size > 1000
+        assert view.step == 5 and all(np.allclose(poses[k], h.position) for k, h in view.geom_handles.items())
+    finally:
+        app.close()
+
+
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (.ci/run installs it)")
-def test_viewer_in_headless_chromium(viewer, tmp_path):
+def test_viewer_in_headless_chromium_with_two_tabs_of_their_own(app, tmp_path):
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
@@ -122,28 +142,33 @@ def test_viewer_in_headless_chromium(viewer, tmp_path):
             executable_path=CHROMIUM, headless=True, args=["--no-sandbox", "--enable-unsafe-swiftshader"]
         )
         page = browser.new_page(viewport={"width": 1280, "height": 800})
-        page.goto(viewer.url)
-        _wait(lambda: len(viewer.server.get_clients()) > 0, what="the browser's websocket")
+        page.goto(app.url)
+        _wait(lambda: len(app.views) == 1, what="the first tab's view")
         page.wait_for_selector("canvas", timeout=30_000)
-        # Geom and mode nodes exist in the scene the client received.
-        assert any(name.startswith("/geoms/") for name in viewer.server.scene._handle_from_node_name)
-        assert sum(name.startswith("/modes/mode_") for name in viewer.server.scene._handle_from_node_name) == 3
-        # Move the timeline from the page: focus the step slider, press End.
-        before = {k: np.array(h.position) for k, h in viewer.geom_handles.items()}
-        step0 = viewer.step
+        other = browser.new_page(viewport={"width": 1280, "height": 800})
+        other.goto(app.url)
+        _wait(lambda: len(app.views) == 2, what="the second tab's view")
+        first, second = list(app.views.values())
+        # Each tab has its own geom and mode nodes (client-scoped), on its own newest episode.
+        newest = sorted((app.run_dir / "rollouts").glob("eval_*.npz"))[-1].stem
+        assert first.episode_name == second.episode_name == newest
+        assert len(first.geom_handles) >= 4 and len([k for k in first.mode_handles if k >= 0]) == 3
+        # Move the first tab's timeline from its page: focus the step slider, press End.
+        before = {k: np.array(h.position) for k, h in first.geom_handles.items()}
+        step0 = first.step
         slider = page.get_by_role("slider").first
         slider.focus()
         slider.press("End")
-        _wait(lambda: viewer.step != step0, what="the slider to move the timeline")
+        _wait(lambda: first.step != step0, what="the slider to move the first tab's timeline")
         # show_step sets the step first, then poses the geoms: wait for the poses, not the step.
-        moved = lambda: any(not np.allclose(before[k], np.array(h.position)) for k, h in viewer.geom_handles.items())
+        moved = lambda: any(not np.allclose(before[k], np.array(h.position)) for k, h in first.geom_handles.items())
         _wait(moved, what="the geoms to take the new step's poses")
+        assert second.step == step0 and int(second.slider.value) == step0  # the other tab stays put
         time.sleep(1.5)  # let the client draw the new poses
         shot = tmp_path / "viewer.png"
         page.screenshot(path=str(shot))
         # The newest episode is the one the page shows, and the returns chart has drawn its lines:
         # the red (eval) and blue (train) strokes are on uPlot's canvas.
-        newest = sorted((viewer.run_dir / "rollouts").glob("eval_*.npz"))[-1].stem
         assert page.get_by_text(newest).count() >= 1 or newest in page.content()
         charts = []
         for i in range(2):  # eval (red), then training (blue): each chart's canvas holds its points
@@ -151,6 +176,8 @@ def test_viewer_in_headless_chromium(viewer, tmp_path):
             canvas.scroll_into_view_if_needed()
             charts.append(tmp_path / f"chart{i}.png")
             canvas.screenshot(path=str(charts[-1]))
+        other.close()
+        _wait(lambda: len(app.views) == 1, what="the closed tab's view to go")
         browser.close()
     for path, channel in zip(charts, (2, 0), strict=True):  # BGR: red is channel 2, blue 0
         px = cv2.imread(str(path)).astype(int)
