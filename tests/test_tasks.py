@@ -145,26 +145,34 @@ def test_batched_reset_step_autoreset_deterministic():
     np.testing.assert_array_equal(np.asarray(again), np.asarray(obs))
 
 
-@pytest.mark.parametrize("name", tasks.DMC_TASKS)
-def test_reset_is_random_and_a_step_is_finite(name):
-    """Each task's own reset and step, compiled once together: two keys give two different finite
-    initial states (the task's randomisation), a step from each is finite, one key gives one run."""
-    task = tasks.make(name, obs_type="state")
-    a = jnp.linspace(-1.0, 1.0, task.action_size)
+DOMAINS = sorted({tasks._lookup(n).domain for n in tasks.DMC_TASKS})
 
-    # One env, not a vmapped batch: the smallest program that holds the task's reset and step.
+
+@pytest.mark.parametrize("domain", DOMAINS)
+def test_resets_are_random_and_a_step_is_finite(domain):
+    """Each task's own reset, and a step of its domain's physics, compiled as one program per
+    domain: two keys give two different finite initial states (the task's randomisation), a step is
+    finite, one key gives one run. (The tasks of a domain step the same physics; each task's own
+    reward and observation of a stepped state are checked against dm_control above.)"""
+    made = [tasks.make(n, obs_type="state") for n in tasks.DMC_TASKS if tasks._lookup(n).domain == domain]
+    a = jnp.linspace(-1.0, 1.0, made[0].action_size)
+
+    # One env, not a vmapped batch: the smallest program that holds the resets and a step.
     @jax.jit
     def run(key):
-        s0 = task.reset(key)
-        return s0, task.step(s0, a)
+        starts = [task.reset(key) for task in made]
+        return starts, made[0].step(starts[0], a)
 
-    (s0a, s1a), (s0b, _) = run(jax.random.PRNGKey(0)), run(jax.random.PRNGKey(1))
-    for s in (s0a, s1a, s0b):
-        assert np.all(np.isfinite(np.asarray(s.obs))) and np.isfinite(float(s.reward))
-    assert not np.allclose(np.asarray(s0a.data.qpos), np.asarray(s0b.data.qpos)) or not np.allclose(
-        np.asarray(s0a.obs), np.asarray(s0b.obs)
-    )
-    assert bool(s0a.first) and not bool(s1a.first) and int(s1a.step) == 1
+    (starts_a, s1a), (starts_b, _) = run(jax.random.PRNGKey(0)), run(jax.random.PRNGKey(1))
+    for task, s0a, s0b in zip(made, starts_a, starts_b, strict=True):
+        for s in (s0a, s0b):
+            assert np.all(np.isfinite(np.asarray(s.obs))) and np.isfinite(float(s.reward)), task.task_name
+        assert not np.allclose(np.asarray(s0a.data.qpos), np.asarray(s0b.data.qpos)) or not np.allclose(
+            np.asarray(s0a.obs), np.asarray(s0b.obs)
+        ), task.task_name
+        assert bool(s0a.first) and int(s0a.step) == 0
+    assert np.all(np.isfinite(np.asarray(s1a.obs))) and np.isfinite(float(s1a.reward))
+    assert not bool(s1a.first) and int(s1a.step) == 1
     assert not bool(s1a.done) and float(s1a.metrics["nonfinite"]) == 0.0
     np.testing.assert_array_equal(np.asarray(run(jax.random.PRNGKey(0))[1].obs), np.asarray(s1a.obs))
 
