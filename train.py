@@ -4,6 +4,7 @@
     python train.py --preset tiny                      # minutes on a CPU
     python train.py --logdir runs/x --resume           # continue from the latest checkpoint
     python train.py --time-limit 540                   # checkpoint and stop after 9 minutes
+    python train.py --task walker_walk --dry-run       # what it would do, checked; nothing written
 
 SIGTERM or Ctrl-C also checkpoint and stop at the next chunk boundary (a second one stops at once).
 
@@ -72,6 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
         "ratio512 (DreamerV3's replay ratio, over another), paper (the paper's planner and replay ratio); "
         "without it: tiny when JAX sees no accelerator, else default",
     )
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="say what the run would do (preset, device, replay size, logdir, the checkpoint a resume "
+        "would start from) after every check that needs no training, then exit without writing anything",
+    )
     defaults = Config()
     presets = {name: make_config(name) for name in ("tiny", "default")}
     groups = {"": p.add_argument_group("run, evaluation and outputs")}
@@ -117,13 +124,18 @@ def earlier_outputs(logdir: pathlib.Path) -> list[str]:
     return names
 
 
+def settings_given(args: argparse.Namespace) -> dict:
+    """{dotted path: value} of the config settings given on the command line."""
+    return {k: v for k, v in vars(args).items() if k not in ("preset", "dry_run") and v is not None}
+
+
 def resolve_config(args: argparse.Namespace):
     import jax
 
     import tasks
     from elvis_mjx.config import RESUMABLE, Config, make_config
 
-    overrides = {k: v for k, v in vars(args).items() if k != "preset" and v is not None}
+    overrides = settings_given(args)
     preset = args.preset or ("default" if any(d.platform != "cpu" for d in jax.devices()) else "tiny")
     if overrides.get("resume"):
         if not overrides.get("logdir"):
@@ -178,21 +190,16 @@ class StopRequest:
         self.signal = signal.Signals(signum).name
 
 
-def run(cfg, log=print, stop: StopRequest | None = None) -> dict:
-    """Trains per `cfg`; returns a summary dict. Raises CheckpointError on a bad checkpoint.
-
-    Stops early, with a checkpoint, after `cfg.time_limit` seconds or once `stop.signal` is set.
-    """
+def build_trainer(cfg, log=print):
+    """The run's Trainer; bad input (num_envs vs devices, a replay that cannot fit, a missing or bad
+    asset folder) raises BadInput. Logs the startup line."""
     import jax
 
-    from elvis_mjx.checkpoint import Checkpointer
     from elvis_mjx.loop import make_trainer
     from tasks.assets import AssetError
 
-    logdir = pathlib.Path(cfg.logdir)
     try:
         trainer = make_trainer(cfg)
-    # num_envs vs devices, a replay that cannot fit, a missing or bad asset folder
     except (ValueError, MemoryError, AssetError) as err:
         raise BadInput(str(err)) from err
     log(
@@ -201,6 +208,41 @@ def run(cfg, log=print, stop: StopRequest | None = None) -> dict:
         f"replay ratio {cfg.replay_ratio:.0f} sequence steps per env step; "
         f"updates {'after each chunk (host)' if trainer.host_updates else 'inside the chunk scan'}"
     )
+    return trainer
+
+
+def dry_run(cfg, log=print) -> None:
+    """Every check of a start that needs no training (config, task, devices, memory, the checkpoint
+    a resume would start from), then what the run would do. Writes nothing."""
+    from elvis_mjx.checkpoint import CheckpointError, verify
+
+    build_trainer(cfg, log)
+    logdir = pathlib.Path(cfg.logdir)
+    if cfg.resume:
+        folder = logdir / "checkpoints"
+        steps = sorted((int(p.name) for p in folder.iterdir() if p.name.isdigit()), reverse=True)
+        for step in steps:
+            problem = verify(folder / str(step))
+            if problem is None:
+                log(f"would resume {logdir} from its checkpoint at {step} agent steps and train to {cfg.steps}")
+                break
+            log(f"would move checkpoint {folder}/{step} aside: {problem}")
+        else:
+            raise CheckpointError(f"no checkpoint in {folder} passes verification")
+    else:
+        log(f"would train {cfg.steps} agent steps into {logdir}")
+    log("dry run: nothing trained or written")
+
+
+def run(cfg, log=print, stop: StopRequest | None = None) -> dict:
+    """Trains per `cfg`; returns a summary dict. Raises CheckpointError on a bad checkpoint.
+
+    Stops early, with a checkpoint, after `cfg.time_limit` seconds or once `stop.signal` is set.
+    """
+    from elvis_mjx.checkpoint import Checkpointer
+
+    trainer = build_trainer(cfg, log)
+    logdir = pathlib.Path(cfg.logdir)
     ckpt = Checkpointer(logdir / "checkpoints", cfg.keep_checkpoints, cfg.checkpoint_replay)
     try:
         return _train(cfg, trainer, ckpt, log, stop)
@@ -339,6 +381,13 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     from elvis_mjx.checkpoint import CheckpointError
 
+    if args.dry_run:
+        try:
+            dry_run(cfg)
+        except (BadInput, CheckpointError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        return 0
     stop = StopRequest()
     previous = {}
     if threading.current_thread() is threading.main_thread():

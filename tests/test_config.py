@@ -75,7 +75,7 @@ def test_the_cli_sets_nested_settings_and_explains_a_flag_without_its_section(ca
 
     parser = train.build_parser()
     args = parser.parse_args(["--planner.modes", "4", "--train.batch-size=8", "--planner.enabled", "false"])
-    cfg = C.make_config("tiny", {k: v for k, v in vars(args).items() if k != "preset" and v is not None})
+    cfg = C.make_config("tiny", train.settings_given(args))
     assert (cfg.planner.modes, cfg.train.batch_size, cfg.planner.enabled) == (4, 8, False)
     with pytest.raises(SystemExit) as exit_:
         parser.parse_args(["--modes", "4"])
