@@ -78,23 +78,29 @@ def run_train(args: list[str]) -> int:
     return train.main(TINY + args)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compilation_cache(tmp_path_factory):
+    """One persistent XLA compilation cache for the whole suite, shared by the pytest-xdist workers
+    and the subprocesses they start (pytest's temporary folder, so old ones are removed): the same
+    program built by two tests, on either worker, compiles once."""
+    base = tmp_path_factory.getbasetemp()
+    cache = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "xla_cache"
+    cache.mkdir(exist_ok=True)
+    settings = {
+        "jax_compilation_cache_dir": str(cache),
+        "jax_persistent_cache_min_compile_time_secs": 0.0,
+        "jax_persistent_cache_min_entry_size_bytes": 0,
+    }
+    for name, value in settings.items():
+        jax.config.update(name, value)
+        os.environ[name.upper()] = str(value)  # for subprocesses
+    return cache
+
+
 @pytest.fixture(scope="session")
-def cache_env(tmp_path_factory):
-    """XLA's persistent compilation cache for this session, in-process and for subprocesses:
-    every run with the TINY config compiles once."""
-    cache = tmp_path_factory.mktemp("xla_cache")
-    jax.config.update("jax_compilation_cache_dir", str(cache))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    env = dict(os.environ)
-    env.update(
-        JAX_COMPILATION_CACHE_DIR=str(cache),
-        JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
-        JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
-        JAX_PLATFORMS="cpu",
-        PYTHONPATH=str(ROOT),
-    )
-    return env
+def cache_env(compilation_cache):
+    """The environment for a subprocess: the suite's settings, its compilation cache included."""
+    return dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
 
 
 @pytest.fixture(scope="session")

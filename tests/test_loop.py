@@ -108,7 +108,14 @@ def test_nonfinite_update_is_skipped_and_counted(cache_env, placement):
 
     cfg = make_config(
         "tiny",
-        {"env.episode_length": 25, "train.seed_steps": 0, "train.update_placement": placement},
+        # The actor acts (no planner): the updates are what this test is about, and a smaller
+        # chunk program compiles faster.
+        {
+            "env.episode_length": 25,
+            "train.seed_steps": 0,
+            "train.update_placement": placement,
+            "planner.enabled": False,
+        },
         task=TASK,
         num_envs=4,
         chunk_steps=25,
@@ -323,7 +330,13 @@ def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_en
 
     cfg = make_config(
         "tiny",
-        {"env.episode_length": 25, "train.seed_steps": 40, "train.pretrain_updates": 3, "train.train_every": 1000},
+        {
+            "env.episode_length": 25,
+            "train.seed_steps": 40,
+            "train.pretrain_updates": 3,
+            "train.train_every": 1000,
+            "planner.enabled": False,  # the order of pretraining and acting does not need the planner
+        },
         task=TASK,
         num_envs=4,
         chunk_steps=10,
