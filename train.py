@@ -42,15 +42,15 @@ class _Parser(argparse.ArgumentParser):
     without its section (`--modes` for `--planner.modes`)."""
 
     def error(self, message: str):
-        from elvis_mjx.config import settings
+        from elvis_mjx.config import near
 
-        moved = {s.path.split(".")[-1].replace("_", "-"): s.flag for s in settings() if "." in s.path}
         hint = ""
         if message.startswith("unrecognized arguments:"):
             for arg in message.split(":", 1)[1].split():
-                name = arg.lstrip("-").split("=")[0]
-                if arg.startswith("--") and name in moved:
-                    hint = f" ({arg.split('=')[0]} is {moved[name]})"
+                flag = arg.split("=")[0]
+                found = near(flag.lstrip("-").replace("-", "_")) if flag.startswith("--") else []
+                if found:
+                    hint = f" ({flag} is {' or '.join('--' + p.replace('_', '-') for p in found)})"
                     break
         self.exit(2, f"error: {message}{hint}\n")
 
@@ -214,21 +214,21 @@ def build_trainer(cfg, log=print):
 def dry_run(cfg, log=print) -> None:
     """Every check of a start that needs no training (config, task, devices, memory, the checkpoint
     a resume would start from), then what the run would do. Writes nothing."""
-    from elvis_mjx.checkpoint import CheckpointError, verify
+    from elvis_mjx.checkpoint import CheckpointError, newest_verified, saved_steps
 
     build_trainer(cfg, log)
     logdir = pathlib.Path(cfg.logdir)
     if cfg.resume:
-        folder = logdir / "checkpoints"
-        steps = sorted((int(p.name) for p in folder.iterdir() if p.name.isdigit()), reverse=True)
-        for step in steps:
-            problem = verify(folder / str(step))
-            if problem is None:
-                log(f"would resume {logdir} from its checkpoint at {step} agent steps and train to {cfg.steps}")
-                break
+        folder = (logdir / "checkpoints").absolute()
+        steps = saved_steps(folder)
+        if not steps:
+            raise CheckpointError(f"no checkpoint in {folder}")
+        found, failed = newest_verified(folder, steps)
+        for step, problem in failed:
             log(f"would move checkpoint {folder}/{step} aside: {problem}")
-        else:
+        if found is None:
             raise CheckpointError(f"no checkpoint in {folder} passes verification")
+        log(f"would resume {logdir} from its checkpoint at {found} agent steps and train to {cfg.steps}")
     else:
         log(f"would train {cfg.steps} agent steps into {logdir}")
     log("dry run: nothing trained or written")

@@ -67,6 +67,23 @@ class CheckpointError(RuntimeError):
     pass
 
 
+def newest_verified(directory: pathlib.Path, steps) -> tuple[int | None, list[tuple[int, str]]]:
+    """The newest of `steps` whose folder verifies (None if none does), and the newer ones that do
+    not, each with what is wrong; reads only."""
+    failed = []
+    for step in sorted(steps, reverse=True):
+        problem = verify(directory / str(step))
+        if problem is None:
+            return step, failed
+        failed.append((step, problem))
+    return None, failed
+
+
+def saved_steps(directory: pathlib.Path) -> list[int]:
+    """The steps of the checkpoint folders in `directory` (none if it does not exist), without orbax."""
+    return [int(p.name) for p in directory.iterdir() if p.name.isdigit()] if directory.is_dir() else []
+
+
 @contextlib.contextmanager
 def _orbax_quiet():
     """orbax logs (through absl) every damaged metadata file it reads while listing steps; the
@@ -109,24 +126,19 @@ class Checkpointer:
     def verified_step(self, log=None) -> int:
         """The newest step whose files match its manifest; each one skipped is said in a line."""
         log = log or (lambda msg: print(msg, file=sys.stderr))
-        steps = sorted(self.manager.all_steps(), reverse=True)
+        steps = self.manager.all_steps()
         if not steps:
             raise CheckpointError(f"no checkpoint in {self.directory}")
-        found, moved = None, False
-        for step in steps:
-            problem = verify(self.directory / str(step))
-            if problem is None:
-                found = step
-                break
+        found, failed = newest_verified(self.directory, steps)
+        for step, problem in failed:
             # Moved aside (kept for inspection): never trained from, never in the way of a new save.
             aside = self.directory / f"{step}.unverified"
             n = 1
             while aside.exists():
                 aside, n = self.directory / f"{step}.unverified{n}", n + 1
             (self.directory / str(step)).rename(aside)
-            moved = True
             log(f"warning: checkpoint {self.directory}/{step} fails verification ({problem}); moved to {aside.name}")
-        if moved:  # the manager's list of steps still names the moved ones
+        if failed:  # the manager's list of steps still names the moved ones
             with _orbax_quiet():
                 self.manager.reload()
         if found is None:

@@ -250,11 +250,16 @@ def _flatten(tree: dict, prefix: str = "") -> Iterator[tuple[str, object]]:
             yield f"{prefix}{k}", v
 
 
-def _hint(name: str) -> str:
-    """'; did you mean planner.modes?' for a setting named without (or with another) section."""
+def near(name: str) -> list[str]:
+    """The settings whose last part is `name`'s ("modes" -> ["planner.modes"]), other than itself."""
     leaf = name.split(".")[-1]
-    near = [p for p in paths() if p.split(".")[-1] == leaf and p != name]
-    return f" (did you mean {' or '.join(near)}?)" if near else ""
+    return [p for p in paths() if p.split(".")[-1] == leaf and p != name]
+
+
+def _hint(name: str) -> str:
+    """' (did you mean planner.modes?)' for a setting named without (or with another) section."""
+    found = near(name)
+    return f" (did you mean {' or '.join(found)}?)" if found else ""
 
 
 # Settings that may differ between a run and its resumption.

@@ -84,3 +84,26 @@ def test_the_cli_sets_nested_settings_and_explains_a_flag_without_its_section(ca
         exit_.value.code == 2 and err.strip() == "error: unrecognized arguments: --modes 4 (--modes is --planner.modes)"
     )
     assert "--tdmpc2.num-samples" in parser.format_help() and "--wm.deter" in parser.format_help()
+
+
+def test_a_flag_shared_by_sections_names_each_of_them(capsys):
+    sys.path.insert(0, str(ROOT))
+    import train
+
+    with pytest.raises(SystemExit):
+        train.build_parser().parse_args(["--hidden=64"])
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("(--hidden is --wm.hidden or --ac.hidden or --tdmpc2.hidden)"), err
+
+
+def test_a_dry_run_resume_of_a_run_without_checkpoints_exits_2_in_one_line(tmp_path, capsys):
+    sys.path.insert(0, str(ROOT))
+    import train
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(C.make_config("tiny", task="toy_reach", logdir=str(run)).to_json())
+    assert train.main([f"--logdir={run}", "--resume", "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: no checkpoint in"), err
+    assert sorted(p.name for p in run.iterdir()) == ["config.json"]  # nothing written

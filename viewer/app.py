@@ -27,6 +27,7 @@ The viewer only reads files; a broken file is reported and the server keeps runn
 
 from __future__ import annotations
 
+import itertools
 import json
 import pathlib
 import shutil
@@ -80,6 +81,7 @@ class Viewer:
         self.error: str | None = None  # what stops the run from being shown (missing or unreadable files)
         self.curve_data: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self.views: dict[int, View] = {}  # by viser client id; views no browser owns by -1, -2, ...
+        self._own_keys = itertools.count(-1, -1)
         self._rollouts: dict[str, tuple[float, dict | str]] = {}  # name -> (mtime, rollout or error)
         self._stop = threading.Event()
         self._metrics_mtime = 0.0
@@ -103,7 +105,7 @@ class Viewer:
         every tab shows too (for scripts and tests)."""
         with self.lock:
             view = View(self, gui, scene)
-            self.views[-len(self.views) - 1 if key is None else key] = view
+            self.views[next(self._own_keys) if key is None else key] = view
             view.sync()
             return view
 
