@@ -85,7 +85,7 @@ def ensemble(module: type[nn.Module], size: int):
 
 
 class Encoder(nn.Module):
-    """uint8 [..., 64, 64, 3] -> float [..., 16 * depth] (4 stride-2 convs, LayerNorm, SiLU)."""
+    """uint8 [..., S, S, 3] -> float [..., (S/16)^2 * 8 * depth] (4 stride-2 convs, LayerNorm, SiLU; S: 64)."""
 
     depth: int = 32
     dtype: jnp.dtype = jnp.float32
@@ -109,7 +109,7 @@ class Encoder(nn.Module):
 
 
 class Decoder(nn.Module):
-    """features [..., F] -> image mean [..., 64, 64, 3] in [-0.5, 0.5] units (pixels/255 - 0.5)."""
+    """features [..., F] -> image mean [..., S, S, 3] in [-0.5, 0.5] units (pixels/255 - 0.5; S = image_size)."""
 
     depth: int = 32
     image_size: int = 64

@@ -55,6 +55,9 @@ class WorldModelConfig:
         for name in ("num_bins", "unroll"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.image_size < 16 or self.image_size % 16:
+            # The encoder halves the image 4 times and the decoder grows it back from image_size / 16.
+            raise ValueError(f"the world model needs an image size that is a multiple of 16, got {self.image_size}")
 
     @property
     def feat_size(self) -> int:

@@ -67,6 +67,7 @@ class EnvConfig:
     action_repeat: int = 2  # control steps per agent step
     episode_length: int = 0  # agent steps per episode (0 = the task's own: 500 for DMC, 150 for sand_spray)
     frame_dropout: float = 0.0  # probability that an observation frame is blanked
+    image_size: int = 0  # pixel observations are image_size x image_size (0 = the task's own, 64)
 
     def __post_init__(self):
         if self.action_repeat < 1:
@@ -75,11 +76,15 @@ class EnvConfig:
             raise ValueError(f"episode_length must be >= 0 (0 = the task's own), got {self.episode_length}")
         if not 0.0 <= self.frame_dropout <= 1.0:
             raise ValueError("frame_dropout must be in [0, 1]")
+        if self.image_size < 0:
+            raise ValueError(f"image_size must be >= 0 (0 = the task's own), got {self.image_size}")
 
     def overrides(self) -> dict:
-        """The `tasks.make` overrides: action repeat and frame dropout, the episode length if set."""
+        """The `tasks.make` overrides: action repeat and frame dropout, the episode length and image
+        size where set."""
         out = dict(action_repeat=self.action_repeat, frame_dropout=self.frame_dropout)
-        return out | ({"episode_length": self.episode_length} if self.episode_length else {})
+        given = {"episode_length": self.episode_length, "image_size": self.image_size}
+        return out | {k: v for k, v in given.items() if v}
 
 
 @struct.dataclass

@@ -56,13 +56,16 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 # The loop, resume and CLI tests run on the pure-JAX toy task (no MJX build, a fraction of a second to
 # compile); the MJX tasks have their own parity tests, and `cartpole_run` gives the viewer a real scene.
 TASK = "toy_reach"
-# 4 envs x 25 loop steps = 100 agent steps per chunk; episodes of 25 steps; learning after 50.
+# 4 envs x 25 loop steps = 100 agent steps per chunk; episodes of 25 steps; learning after 50;
+# IMAGE x IMAGE frames (an update on the CPU costs half what it does on 64x64; test_model learns on 64x64).
+IMAGE = 32
 TINY = [
     "--preset=tiny",
     f"--task={TASK}",
     "--num-envs=4",
     "--chunk-steps=25",
     "--env.episode-length=25",
+    f"--env.image-size={IMAGE}",
     "--train.seed-steps=50",
     "--eval-every=200",
     "--checkpoint-every=100",

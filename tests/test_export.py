@@ -19,7 +19,7 @@ from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.export import export_policy  # noqa: E402
 from elvis_mjx.loop import make_trainer  # noqa: E402
 from elvis_mjx.runner import Policy, run  # noqa: E402
-from tests.conftest import TASK  # noqa: E402
+from tests.conftest import IMAGE, TASK  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -128,5 +128,5 @@ def test_export_cli_on_a_run(full_run, tmp_path):
     policy = Policy(out)
     assert policy.meta["checkpoint_step"] == 200 and policy.meta["task"] == TASK
     a, recon = policy.act(np.zeros(policy.observation_shape, np.uint8), first=True)
-    assert a.shape == (2,) and recon.shape == (64, 64, 3)
+    assert a.shape == (2,) and recon.shape == (IMAGE, IMAGE, 3)
     assert export.main([str(tmp_path / "nothing"), str(out)]) == 2

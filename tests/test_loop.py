@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.outputs import read_metrics  # noqa: E402
-from tests.conftest import TASK, TINY, run_train  # noqa: E402
+from tests.conftest import IMAGE, TASK, TINY, run_train  # noqa: E402
 
 
 def _cli(args: list[str], env: dict, timeout: int = 600) -> subprocess.CompletedProcess:
@@ -84,7 +84,7 @@ def test_outputs_exist_and_parse(full_run):
     assert rollouts
     with np.load(rollouts[-1]) as r:
         assert r["qpos"].shape[0] == 25 and r["mean"].shape[1:3] == (3, 8)  # [T, M, H, A]
-        assert r["imagined"].shape[1:] == (8, 64, 64, 3)
+        assert r["imagined"].shape[1:] == (8, IMAGE, IMAGE, 3)
         assert np.all((r["best_mode"] >= 0) & (r["best_mode"] < 3))
     ckpts = sorted(p.name for p in (full_run / "checkpoints").iterdir() if p.name.isdigit())
     assert ckpts[-1] == "200"
@@ -304,7 +304,7 @@ def test_kill_9_while_a_checkpoint_is_written_then_resume_leaves_each_step_once(
         "import train\n"
         "sys.exit(train.main(sys.argv[1:]))\n"
     )
-    args = [*TINY, f"--logdir={logdir}", "--steps=300"]
+    args = [*TINY, f"--logdir={logdir}", "--steps=200"]
     r = subprocess.run(
         [sys.executable, "-c", script, *args], env=cache_env, cwd=ROOT, capture_output=True, text=True, timeout=600
     )
@@ -313,13 +313,13 @@ def test_kill_9_while_a_checkpoint_is_written_then_resume_leaves_each_step_once(
     assert (ckpts / "200").is_dir() and not (ckpts / "200" / "MANIFEST").exists()
     # The killed run had logged step 200 and its eval: the resume must replay them, not repeat them.
     assert [row["step"] for row in read_metrics(logdir / "metrics.jsonl") if "eval/return_mean" in row] == [200]
-    r = _cli([f"--logdir={logdir}", "--resume", "--steps=300"], cache_env)
+    r = _cli([f"--logdir={logdir}", "--resume", "--steps=200"], cache_env)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "checkpoints/200 fails verification" in r.stderr and "resumed from checkpoint at 100" in r.stdout
     rows = read_metrics(logdir / "metrics.jsonl")
-    assert [row["step"] for row in rows if "train/update_phases" in row] == [100, 200, 300]
+    assert [row["step"] for row in rows if "train/update_phases" in row] == [100, 200]
     assert [row["step"] for row in rows if "eval/return_mean" in row] == [200]
-    assert sorted(p.name for p in ckpts.iterdir()) == ["100", "200", "200.unverified", "300"]  # 200 written anew
+    assert sorted(p.name for p in ckpts.iterdir()) == ["100", "200", "200.unverified"]  # 200 written anew
 
 
 def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_env):

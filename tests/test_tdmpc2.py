@@ -145,7 +145,9 @@ def test_mppi_warm_start_and_policy_candidates():
 
 def test_tdmpc2_trains_end_to_end_in_the_tiny_preset(cache_env, tmp_path):
     logdir = tmp_path / "td"
-    assert run_train([f"--logdir={logdir}", "--steps=200", "--agent=tdmpc2", "--video=false"]) == 0
+    # TD-MPC2's conv stack takes the task's own 64x64 frames.
+    args = [f"--logdir={logdir}", "--steps=200", "--agent=tdmpc2", "--video=false", "--env.image-size=0"]
+    assert run_train(args) == 0
     rows = [json.loads(line) for line in (logdir / "metrics.jsonl").read_text().splitlines()]
     trained = [r for r in rows if r.get("train/update_phases", 0) > 0]
     assert trained, "no update ran"

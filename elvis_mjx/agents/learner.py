@@ -135,10 +135,10 @@ def make_learner(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig) -> Lear
     return Learner(nets, optims, init, update, pretrain)
 
 
-def configs(cfg: Config, action_size: int, episode_length: int):
+def configs(cfg: Config, action_size: int, episode_length: int, image_size: int = 64):
     """The run's world-model, actor-critic and planner sections, completed from the task (its action
-    size; the discount from its episode length when the config leaves it at 0)."""
-    wm = dataclasses.replace(cfg.wm, action_size=action_size)
+    and image sizes; the discount from its episode length when the config leaves it at 0)."""
+    wm = dataclasses.replace(cfg.wm, action_size=action_size, image_size=image_size)
     return wm, cfg.ac.for_episodes(episode_length), cfg.planner
 
 
@@ -154,7 +154,7 @@ class Parts:
 
 def build(cfg: Config, task) -> Agent:
     """The agent from the run's config (ELVIS and DreamerV3 differ only in it: `config.AGENT_PRESETS`)."""
-    wm_cfg, ac_cfg, plan_cfg = configs(cfg, task.action_size, task.episode_length)
+    wm_cfg, ac_cfg, plan_cfg = configs(cfg, task.action_size, task.episode_length, task.observation_shape[0])
     learner = make_learner(wm_cfg, ac_cfg)
     nets = learner.nets
     use_planner = plan_cfg.enabled
