@@ -112,6 +112,7 @@ def test_nonfinite_update_is_skipped_and_counted(cache_env, placement):
         # chunk program compiles faster.
         {
             "env.episode_length": 25,
+            "env.image_size": IMAGE,
             "train.seed_steps": 0,
             "train.update_placement": placement,
             "planner.enabled": False,
@@ -334,6 +335,7 @@ def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_en
         "tiny",
         {
             "env.episode_length": 25,
+            "env.image_size": IMAGE,
             "train.seed_steps": 40,
             "train.pretrain_updates": 3,
             "train.train_every": 1000,

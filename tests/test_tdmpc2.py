@@ -165,27 +165,36 @@ def test_bad_tdmpc2_config_is_rejected(bad):
         TD.TDMPC2Config(**bad)
 
 
-def test_latent_dynamics_spread_at_init_on_cartpole_frames():
-    """With the LayerNorm before its SimNorm (TD-MPC2's NormedLinear) the dynamics' latents of
-    different cartpole_swingup states differ at init: a batch variance far above the ~4e-6 that the
-    Dense -> SimNorm head gave on the same frames."""
-    import tasks
-    from tasks.batched import BatchedEnv
+def test_dynamics_simnorm_takes_unit_scale_logits_at_init_on_cartpole_frames():
+    """TD-MPC2's NormedLinear: a LayerNorm before the dynamics' SimNorm, so that at init each
+    group's logits have unit scale and its softmax is far from uniform. Within a group, log SimNorm
+    = logits - logsumexp, so the std of the group-centred log-probabilities is the logits' own:
+    about 1 with the LayerNorm (0.63 on these frames without it). Different states give different
+    latents. The frames are MuJoCo's own renders of 16 dm_control cartpole_swingup episodes after
+    10 random steps each (our renderer matches MuJoCo's: test_render)."""
+    import mujoco
+    from dm_control import suite
 
+    rng = np.random.default_rng(0)
+    env = suite.load("cartpole", "swingup")
+    renderer = mujoco.Renderer(env.physics.model.ptr, 64, 64)
+    frames = []
+    for _ in range(16):
+        env.reset()
+        for _ in range(10):
+            env.step(rng.uniform(-1, 1, (1,)))
+        renderer.update_scene(env.physics.data.ptr, camera=0)
+        frames.append(renderer.render().copy())
+    renderer.close()
     cfg = dataclasses.replace(SMALL, action_size=1)
     agent = TD.make_tdmpc2(cfg)
     params = TD.full_params(agent.init(jax.random.PRNGKey(0)).params)
-    env = BatchedEnv(tasks.make("cartpole_swingup"), 16)
-
-    @jax.jit  # one compile for the 10 steps (eager stepping dispatched MJX op by op)
-    def frames_after_10_steps(key):
-        acts = jax.random.uniform(key, (10, 16, 1), minval=-1, maxval=1)
-        return jax.lax.scan(lambda st, act: (env.step(st, act), None), env.reset(jax.random.PRNGKey(1)), acts)[0]
-
-    s = frames_after_10_steps(jax.random.PRNGKey(0))
-    frames = jnp.tile(s.obs, (1, 1, 1, cfg.frames))
-    z = agent.model.apply(params, frames, method=TD.Model.encode)
+    stacked = jnp.tile(jnp.asarray(np.stack(frames)), (1, 1, 1, cfg.frames))
+    z = agent.model.apply(params, stacked, method=TD.Model.encode)
     a = jax.random.uniform(jax.random.PRNGKey(2), (16, 1), minval=-1, maxval=1)
     nz = agent.model.apply(params, z, a, method=TD.Model.next)
     spread = float(jnp.mean(jnp.var(nz, 0)))
     assert spread > 1e-4, spread
+    log_p = jnp.log(nz.reshape(16, -1, cfg.simnorm_dim))
+    scale = float(jnp.mean(jnp.std(log_p - log_p.mean(-1, keepdims=True), (-2, -1))))
+    assert 0.85 < scale < 1.1, scale
