@@ -57,7 +57,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 # compile); the MJX tasks have their own parity tests, and `cartpole_run` gives the viewer a real scene.
 TASK = "toy_reach"
 # 4 envs x 25 loop steps = 100 agent steps per chunk; episodes of 25 steps; learning after 50;
-# IMAGE x IMAGE frames (an update on the CPU costs half what it does on 64x64; test_model learns on 64x64).
+# IMAGE x IMAGE frames: an update on the CPU costs half what it does on 64x64 (the benchmarks' size,
+# which test_render checks against MuJoCo for every task).
 IMAGE = 32
 TINY = [
     "--preset=tiny",
