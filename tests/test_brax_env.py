@@ -15,30 +15,32 @@ TASK = "cartpole_balance"
 
 
 @pytest.fixture(scope="module")
-def env():
-    return BraxEnv(TASK, obs_type="state")
-
-
-@pytest.fixture(scope="module")
 def toy():
     """The pure-JAX toy task: brax's wrappers and trainers meet the same BraxEnv, compiled in seconds."""
     return BraxEnv("toy_reach", obs_type="state")
 
 
-def test_steps_are_the_tasks_own(env):
-    """reset / step give the task's observations and rewards for the same key and actions."""
-    task = tasks.make(TASK, obs_type="state", action_repeat=1)
+def test_steps_are_the_tasks_own(toy):
+    """reset / step give the task's observations and rewards for the same key and actions. BraxEnv
+    only wraps the task's own reset and step, so the toy task shows it for every task; an MJX task's
+    sizes and backend are read without compiling its physics."""
+    env = toy
+    task = tasks.make("toy_reach", obs_type="state", action_repeat=1)
     key = jax.random.PRNGKey(3)
     actions = jax.random.uniform(jax.random.PRNGKey(4), (20, env.action_size), minval=-1, maxval=1)
     b, t = jax.jit(env.reset)(key), jax.jit(task.reset)(key)
     step_b, step_t = jax.jit(env.step), jax.jit(task.step)
     np.testing.assert_allclose(b.obs, t.obs)
+    rewards = []
     for a in actions:
         b, t = step_b(b, a), step_t(t, a)
         np.testing.assert_allclose(b.obs, t.obs, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(b.reward, t.reward, rtol=1e-6)
         assert float(b.done) == 0.0  # no time limit of its own: brax's wrappers cut episodes
-    assert env.observation_size == 5 and env.action_size == 1 and env.backend == "mjx"
+        rewards.append(float(b.reward))
+    assert np.ptp(rewards) > 0  # the comparison saw rewards that change
+    mjx_env = BraxEnv(TASK, obs_type="state")
+    assert mjx_env.observation_size == 5 and mjx_env.action_size == 1 and mjx_env.backend == "mjx"
     with pytest.raises(ValueError, match="pass episode_length to brax"):
         BraxEnv(TASK, episode_length=100)
 

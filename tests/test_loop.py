@@ -251,10 +251,15 @@ def test_default_logdir_is_new_per_run_and_a_stale_one_is_refused(tmp_path, monk
         train.resolve_config(parser.parse_args([*TINY, f"--logdir={first}"]))
 
 
+def test_envs_not_divisible_by_the_devices_exit_2(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(jax, "local_devices", lambda: jax.devices()[:1] * 2)  # two devices, as the loop sees them
+    rc, _, err = _main([f"--logdir={tmp_path / 'odd'}", "--num-envs=3"], capsys)
+    assert rc == 2 and "num_envs=3 is not divisible by the 2 local devices" in err, err
+    assert not (tmp_path / "odd").exists()
+
+
 def test_two_forced_cpu_devices(cache_env, tmp_path):
     env = dict(cache_env, XLA_FLAGS="--xla_force_host_platform_device_count=2")
-    r = _cli([f"--logdir={tmp_path / 'odd'}", "--num-envs=3"], env, timeout=120)
-    assert r.returncode == 2 and "not divisible" in r.stderr, r.stderr
     r = _cli([f"--logdir={tmp_path / 'two'}", "--steps=100", "--video=false"], env)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "on 2 cpu device(s)" in r.stdout
