@@ -267,7 +267,7 @@ def test_two_forced_cpu_devices(cache_env, tmp_path):
     assert rows and rows[-1]["step"] == 100 and "eval/return_mean" in rows[-1]
 
 
-def test_sigterm_checkpoints_at_the_chunk_boundary_and_resumes(cache_env, tmp_path):
+def test_sigterm_checkpoints_at_the_chunk_boundary_and_resumes(cache_env, tmp_path, capsys):
     import signal
     import time
 
@@ -288,11 +288,12 @@ def test_sigterm_checkpoints_at_the_chunk_boundary_and_resumes(cache_env, tmp_pa
     last = read_metrics(metrics)[-1]["step"]
     assert 100 <= last < 100000
     assert [p.name for p in (logdir / "checkpoints").iterdir() if p.name.isdigit()] == [str(last)]
-    r = _cli([f"--logdir={logdir}", "--resume", f"--steps={last + 100}"], cache_env)
-    assert r.returncode == 0 and f"resumed from checkpoint at {last}" in r.stdout, r.stderr[-2000:]
+    # The resume in this process: the signal needed a process of its own, the resume does not.
+    rc, out, err = _main([f"--logdir={logdir}", "--resume", f"--steps={last + 100}"], capsys)
+    assert rc == 0 and f"resumed from checkpoint at {last}" in out, err[-2000:]
 
 
-def test_kill_9_while_a_checkpoint_is_written_then_resume_leaves_each_step_once(cache_env, tmp_path):
+def test_kill_9_while_a_checkpoint_is_written_then_resume_leaves_each_step_once(cache_env, tmp_path, capsys):
     """SIGKILL between a checkpoint's arrays and its manifest (the process dies mid-write, no handler
     runs): the resume moves that checkpoint aside, goes on from the one before, and metrics.jsonl
     ends with each loop step and each eval once, in order."""
@@ -321,9 +322,9 @@ def test_kill_9_while_a_checkpoint_is_written_then_resume_leaves_each_step_once(
     assert (ckpts / "200").is_dir() and not (ckpts / "200" / "MANIFEST").exists()
     # The killed run had logged step 200 and its eval: the resume must replay them, not repeat them.
     assert [row["step"] for row in read_metrics(logdir / "metrics.jsonl") if "eval/return_mean" in row] == [200]
-    r = _cli([f"--logdir={logdir}", "--resume", "--steps=200"], cache_env)
-    assert r.returncode == 0, r.stderr[-2000:]
-    assert "checkpoints/200 fails verification" in r.stderr and "resumed from checkpoint at 100" in r.stdout
+    rc, out, err = _main([f"--logdir={logdir}", "--resume", "--steps=200"], capsys)  # in this process
+    assert rc == 0, err[-2000:]
+    assert "checkpoints/200 fails verification" in err and "resumed from checkpoint at 100" in out
     rows = read_metrics(logdir / "metrics.jsonl")
     assert [row["step"] for row in rows if "train/update_phases" in row] == [100, 200]
     assert [row["step"] for row in rows if "eval/return_mean" in row] == [200]
