@@ -149,9 +149,10 @@ def test_viewer_in_headless_chromium_with_two_tabs_of_their_own(app, tmp_path):
         other.goto(app.url)
         _wait(lambda: len(app.views) == 2, what="the second tab's view")
         first, second = list(app.views.values())
-        # Each tab has its own geom and mode nodes (client-scoped), on its own newest episode.
+        # Each tab has its own geom and mode nodes (client-scoped), on its own newest episode (a view
+        # joins app.views as its tab connects and loads the episode right after: wait for it).
         newest = sorted((app.run_dir / "rollouts").glob("eval_*.npz"))[-1].stem
-        assert first.episode_name == second.episode_name == newest
+        _wait(lambda: first.episode_name == second.episode_name == newest, what="both tabs' newest episode")
         assert len(first.geom_handles) >= 4 and len([k for k in first.mode_handles if k >= 0]) == 3
         # Move the first tab's timeline from its page: focus the step slider, press End.
         before = {k: np.array(h.position) for k, h in first.geom_handles.items()}
