@@ -153,7 +153,15 @@ def test_world_model_learns_pixel_episodes():
         is_first=jnp.zeros((n_env, t_len), bool).at[:, 0].set(True),
     )
     cfg = dataclasses.replace(
-        TINY, action_size=task.action_size, image_size=32, deter=64, stoch=8, classes=8, hidden=64, depth=8, num_bins=63
+        TINY,
+        action_size=task.action_size,
+        image_size=task.observation_shape[0],
+        deter=64,
+        stoch=8,
+        classes=8,
+        hidden=64,
+        depth=8,
+        num_bins=63,
     )
     model, params = init_world_model(cfg, jax.random.PRNGKey(1))
     opt = optax.adam(3e-3)

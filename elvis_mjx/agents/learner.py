@@ -135,10 +135,10 @@ def make_learner(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig) -> Lear
     return Learner(nets, optims, init, update, pretrain)
 
 
-def configs(cfg: Config, action_size: int, episode_length: int, image_size: int = 64):
+def configs(cfg: Config, action_size: int, episode_length: int, image_size: int | None = None):
     """The run's world-model, actor-critic and planner sections, completed from the task (its action
-    and image sizes; the discount from its episode length when the config leaves it at 0)."""
-    wm = dataclasses.replace(cfg.wm, action_size=action_size, image_size=image_size)
+    size, its image size where given; the discount from its episode length when the config leaves it at 0)."""
+    wm = dataclasses.replace(cfg.wm, action_size=action_size, image_size=image_size or cfg.wm.image_size)
     return wm, cfg.ac.for_episodes(episode_length), cfg.planner
 
 

@@ -471,9 +471,9 @@ def make(cfg: Config, task) -> Agent:
     """TD-MPC2 on the run's task. Its updates take windows of horizon + 1 steps, so it samples as
     many of them as cover the replayed steps of ELVIS's batch_size x seq_len."""
     own = cfg.tdmpc2
-    if tuple(task.observation_shape) != (64, 64, 3):
+    shape = tuple(task.observation_shape)
+    if shape != (64, 64, 3):
         # Its conv stack (unpadded 7/5/3/3 kernels) is sized for 64 x 64 frames, as TD-MPC2's own.
-        shape = tuple(task.observation_shape)
         raise ValueError(f"tdmpc2 needs 64x64 pixel frames, got {shape} (leave env.image_size at 0)")
     td = make_tdmpc2(
         dataclasses.replace(
