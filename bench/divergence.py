@@ -78,9 +78,11 @@ def random_returns(task, env, episodes: int):
     theirs = []
     for _ in range(episodes):
         ts, total = env.reset(), 0.0
-        for _ in range(task.episode_length * task.action_repeat):
-            ts = env.step(rng.uniform(spec.minimum, spec.maximum))
-            total += ts.reward or 0.0
+        for _ in range(task.episode_length):  # one action per agent step, held for the action repeat
+            a = rng.uniform(spec.minimum, spec.maximum)
+            for _ in range(task.action_repeat):
+                ts = env.step(a)
+                total += ts.reward or 0.0
         theirs.append(total)
     return ours, np.asarray(theirs)
 

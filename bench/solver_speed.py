@@ -1,5 +1,6 @@
-"""The constraint solver's share of an MJX step: MuJoCo Playground's solver settings against
-dm_control's (iterations 100, line search 50), same states, same actions, on this machine.
+"""The constraint solver's share of an MJX step: MuJoCo Playground's solver settings (its iterations,
+line-search iterations and contact culling) against dm_control's (iterations 100, line search 50,
+every candidate contact), same states, same actions, on this machine.
 
     python bench/solver_speed.py --tasks cheetah_run walker_walk --envs 64 --steps 20
 
@@ -56,7 +57,8 @@ def main():
                 best = min(best, time.perf_counter() - t)
             times[solver] = best
             it = (task.mj_model.opt.iterations, task.mj_model.opt.ls_iterations)
-            print(f"{name} {solver} {it}: {best * 1000:.0f} ms", flush=True)
+            culled = task.playground_contacts if solver == "playground" else None
+            print(f"{name} {solver} iterations {it}, contacts {culled or 'all'}: {best * 1000:.0f} ms", flush=True)
         diff = float(np.max(np.abs(qpos["playground"] - qpos["dm_control"])))
         rows.append(
             [

@@ -47,8 +47,9 @@ class TaskConfig:
     occluder_prob: float = 0.0  # probability that a random grey patch hides part of a frame
     occluder_size: int = 16  # side of that patch in pixels
     solver: str = "playground"
-    """constraint solver effort: playground (the iterations and line-search iterations of MuJoCo
-    Playground's port of the domain, Task.playground_solver) | dm_control (the MJCF's own: 100 and 50)"""
+    """constraint solver effort: playground (the iterations, line-search iterations and contact culling
+    of MuJoCo Playground's port of the domain: Task.playground_solver, Task.playground_contacts) |
+    dm_control (the MJCF's own: 100 and 50 iterations, every candidate contact)"""
 
     def __post_init__(self):
         if self.obs_type not in ("pixels", "state"):
@@ -160,6 +161,11 @@ class Task:
     # mujoco_playground, _src/dm_control_suite/xmls/DOMAIN.xml), used with TaskConfig.solver
     # "playground"; None: the domain has no Playground port and keeps dm_control's.
     playground_solver: tuple[int, int] | None = None
+    # (max_contact_points, max_geom_pairs) of the same MJCF, MJX's contact culling: per collision
+    # function, only the max_geom_pairs closest geom pairs are tested and the max_contact_points
+    # deepest contacts kept (mujoco/mjx/_src/collision_driver.py). Cheetah's 35 candidate contacts
+    # become 6, which makes the constraint system ~6x smaller. None: no culling (Playground sets none).
+    playground_contacts: tuple[int, int] | None = None
 
     def __init__(self, config: TaskConfig | None = None):
         self.config = config or TaskConfig()
@@ -222,8 +228,13 @@ class Task:
         # The energy flag only feeds data.energy, which no DMC reward reads; MJX lacks it.
         spec.option.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_ENERGY)
         self._edit_spec(spec)
-        if self.config.solver == "playground" and self.playground_solver is not None:
-            spec.option.iterations, spec.option.ls_iterations = self.playground_solver
+        if self.config.solver == "playground":
+            if self.playground_solver is not None:
+                spec.option.iterations, spec.option.ls_iterations = self.playground_solver
+            if self.playground_contacts is not None:
+                points, pairs = self.playground_contacts
+                spec.add_numeric(name="max_contact_points", data=[points])
+                spec.add_numeric(name="max_geom_pairs", data=[pairs])
         # MuJoCo deprecates the compiler's settotalmass (cheetah's XML has it: a warning and a
         # MUJOCO_LOG.TXT in the user's folder); the same masses set on the compiled model instead.
         total = spec.compiler.settotalmass

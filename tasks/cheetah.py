@@ -14,6 +14,7 @@ _SETTLE_STEPS = 200  # dm_control lets the random pose fall for 200 physics step
 class Run(Task):
     domain = "cheetah"
     playground_solver = (4, 8)
+    playground_contacts = (6, 4)
     task_name = "cheetah_run"
 
     def _setup(self):

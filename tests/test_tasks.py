@@ -102,6 +102,30 @@ def test_dynamics_match_dm_control_for_100_agent_steps(name):
     assert worst < 1e-3, f"qpos diverged by {worst}"
 
 
+@pytest.mark.parametrize("name", ["cheetah_run", "walker_walk", "hopper_hop"])
+def test_contact_culling_drops_only_contacts_that_do_not_act(name):
+    """Playground's contact culling (Task.playground_contacts) keeps a few of the candidate contacts.
+    From the same resets (which land the bodies on the floor) and the same random actions, the culled
+    and the unculled model step to the same states: every culled contact was out of reach."""
+    culled = tasks.make(name, obs_type="state")
+    whole = type("Unculled", (type(culled),), {"playground_contacts": None})(culled.config)
+
+    def run(task):
+        @jax.jit
+        def go(key):
+            s = jax.vmap(task.reset)(jax.random.split(key, 8))
+            acts = jax.random.uniform(jax.random.PRNGKey(1), (40, 8, task.action_size), minval=-1, maxval=1)
+            s, rew = jax.lax.scan(lambda st, a: ((st := jax.vmap(task.step)(st, a)), st.reward), s, acts)
+            return s.data.qpos, rew, s.data._impl.contact.dist.shape[-1]
+
+        return go(jax.random.PRNGKey(0))
+
+    (q_cull, r_cull, n_cull), (q_whole, r_whole, n_whole) = run(culled), run(whole)
+    assert n_cull == culled.playground_contacts[0] < n_whole
+    np.testing.assert_allclose(np.asarray(q_cull), np.asarray(q_whole), atol=1e-4)
+    np.testing.assert_allclose(np.asarray(r_cull), np.asarray(r_whole), atol=1e-4)
+
+
 def test_wrong_action_shape_fails_at_trace_time():
     task = tasks.make("cartpole_balance", obs_type="state")
     # Traced only (eval_shape): the error comes before anything would compile or run.
