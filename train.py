@@ -97,11 +97,11 @@ def build_parser() -> argparse.ArgumentParser:
         differ = [f"--preset {n}: {c.get(s.path)!r}" for n, c in presets.items() if c.get(s.path) != value]
         help_text = f"{s.help} ({'; '.join([shown, *differ])})".replace("%", "%%")
         group = groups[s.path.split(".")[0] if "." in s.path else ""]
-        kw = dict(dest=s.path, default=None, help=help_text, metavar=s.type.__name__.upper())
+        meta = s.type.__name__.upper()
         if s.type is bool:
-            group.add_argument(s.flag, type=_bool, nargs="?", const=True, **kw)
+            group.add_argument(s.flag, type=_bool, nargs="?", const=True, dest=s.path, help=help_text, metavar=meta)
         else:
-            group.add_argument(s.flag, type=s.type, **kw)
+            group.add_argument(s.flag, type=s.type, dest=s.path, help=help_text, metavar=meta)
     return p
 
 
@@ -306,32 +306,120 @@ def take_logdir(logdir: pathlib.Path):
         raise BadInput(f"cannot use --logdir {logdir}: {err.strerror or err}") from None
 
 
-def _train(cfg, trainer, ckpt, log, stop) -> dict:
+def restore(cfg, trainer, ckpt, log):
+    """(carry, the last eval's mean return or nan, TensorBoard's purge step or None): a fresh carry,
+    or with --resume the latest checkpoint's, with metrics.jsonl cut back to its step."""
     import jax
+
+    from elvis_mjx import outputs
+
+    carry = trainer.shard(jax.jit(trainer.init)(trainer.seed_keys(cfg.seed)))
+    if not cfg.resume:
+        return carry, float("nan"), None
+    step, carry = ckpt.restore(carry)
+    log(f"resumed from checkpoint at {step} agent steps")
+    # Rows past the checkpoint describe training that is about to be redone: cut them, so the
+    # files hold each step once (TensorBoard drops them from its older event files by purge_step).
+    rows, dropped = outputs.cut_metrics(pathlib.Path(cfg.logdir) / "metrics.jsonl", step)
+    if dropped:
+        log(f"metrics.jsonl cut back to step {step} ({dropped} rows after the checkpoint removed)")
+    evals = [r["eval/return_mean"] for r in rows if "eval/return_mean" in r]
+    return carry, evals[-1] if evals else float("nan"), step + 1
+
+
+class Evaluations:
+    """A run's evaluations: every seed's episodes, their returns logged beside the random policy's
+    (measured once, at this process's first evaluation), the curves, the first seed's video and
+    every seed's rollout file. `last` is the last mean return over seeds (nan before the first)."""
+
+    def __init__(self, cfg, trainer, logger, last: float):
+        import jax
+
+        self.cfg, self.trainer, self.logger, self.last = cfg, trainer, logger, last
+        self.logdir = pathlib.Path(cfg.logdir)
+        self.evaluate = jax.jit(trainer.evaluate)
+        self.random_return: float | None = None
+
+    def __call__(self, carry, step: int):
+        """Evaluates at agent step `step`; returns the carry after the agent's note_eval."""
+        import jax
+        import numpy as np
+
+        cfg, trainer, t = self.cfg, self.trainer, time.time()
+        if self.random_return is None:
+            rand = jax.jit(trainer.random_return)(jax.random.PRNGKey(cfg.seed + 2))
+            self.random_return = float(np.mean(np.asarray(rand)))
+        keys = trainer.per_seed(lambda k: jax.random.fold_in(k, step))(trainer.seed_keys(cfg.seed + 1))
+        returns, recs, extra = self.evaluate(carry, keys)
+        returns = np.asarray(returns).reshape(cfg.seeds, -1)  # [seeds, episodes]
+        recs = jax.tree.map(lambda x: np.asarray(x) if cfg.seeds > 1 else np.asarray(x)[None], recs)  # [seeds, ...]
+        per_seed = returns.mean(1)
+        self.last = float(per_seed.mean())
+        carry = trainer.note_eval(carry, per_seed if cfg.seeds > 1 else self.last)
+        stat = lambda v: v.tolist() if cfg.seeds > 1 else float(v[0])  # noqa: E731 - one value per seed
+        self.logger.log(
+            step,
+            {
+                "eval/return_mean": stat(per_seed),
+                "eval/return_std": stat(returns.std(1)),
+                "eval/return_min": stat(returns.min(1)),
+                "eval/return_max": stat(returns.max(1)),
+                "eval/random_return": self.random_return,
+                "perf/eval_seconds": time.time() - t,
+                **{f"eval/{k}": stat(np.asarray(v).reshape(cfg.seeds, -1).mean(1)) for k, v in extra.items()},
+            },
+        )
+        self.write(step, recs, returns)
+        return carry
+
+    def write(self, step: int, recs, returns) -> None:
+        """curves.png, the first seed's video, and rollouts/ (a lone run) or rollouts/seed_I/."""
+        import jax
+
+        from elvis_mjx import outputs, rollout
+
+        cfg, logdir = self.cfg, self.logdir
+        outputs.plot_curves(logdir, f"{cfg.task} ({cfg.agent})")
+        if cfg.video:
+            (logdir / "videos").mkdir(exist_ok=True)
+            outputs.write_video(logdir / "videos" / f"eval_{step:09d}.mp4", recs.obs[0], recs.recon[0])
+        if cfg.rollouts:
+            for i in range(cfg.seeds):
+                folder = rollout.folder(logdir, i, cfg.seeds)
+                folder.mkdir(parents=True, exist_ok=True)
+                rec = jax.tree.map(lambda x: x[i], recs)  # noqa: B023 - used at once
+                rollout.write(folder / f"eval_{step:09d}.npz", cfg.task, step, rec, returns[i])
+
+
+def progress_bar(cfg, env_steps: int):
+    """tqdm's bar from `env_steps` to --steps, or None without --progress."""
+    if not cfg.progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=cfg.steps, initial=env_steps, unit="step", dynamic_ncols=True, file=sys.stdout)
+
+
+def show(bar, steps: int, summary: dict, last_eval: float) -> None:
+    if bar is not None:
+        import numpy as np
+
+        bar.update(steps)
+        bar.set_postfix(
+            sps=f"{summary['perf/sps']:.0f}",
+            eval=f"{last_eval:.1f}",
+            wm=f"{np.mean(summary.get('loss/world_model', 0)):.1f}",
+            refresh=False,
+        )
+
+
+def outcome(cfg, carry, last_eval: float, t0: float, compile_s: float | None, stopped: str | None) -> dict:
+    """run()'s summary of the run."""
     import numpy as np
 
-    from elvis_mjx import outputs, rollout
-
-    logdir = pathlib.Path(cfg.logdir)
-    t0 = time.time()
-    carry = trainer.shard(jax.jit(trainer.init)(trainer.seed_keys(cfg.seed)))
-    last_eval = float("nan")
-    purge = None
-    if cfg.resume:
-        step, carry = ckpt.restore(carry)
-        log(f"resumed from checkpoint at {step} agent steps")
-        # Rows past the checkpoint describe training that is about to be redone: cut them, so the
-        # files hold each step once (TensorBoard drops them from its older event files by purge_step).
-        rows, dropped = outputs.cut_metrics(logdir / "metrics.jsonl", step)
-        if dropped:
-            log(f"metrics.jsonl cut back to step {step} ({dropped} rows after the checkpoint removed)")
-        evals = [r["eval/return_mean"] for r in rows if "eval/return_mean" in r]
-        last_eval = evals[-1] if evals else last_eval
-        purge = step + 1
-    env_steps = int(carry.env_steps)
-    result = lambda stopped: {  # noqa: E731
-        "logdir": str(logdir),
-        "agent_steps": env_steps,
+    return {
+        "logdir": str(cfg.logdir),
+        "agent_steps": int(carry.env_steps),
         "last_eval_return": None if np.isnan(last_eval) else last_eval,  # JSON has no NaN
         "wall_seconds": time.time() - t0,
         "first_chunk_seconds": compile_s,
@@ -339,104 +427,55 @@ def _train(cfg, trainer, ckpt, log, stop) -> dict:
         "updates_skipped": int(np.sum(carry.agent.skipped)),  # all seeds together
         "stopped": stopped,
     }
-    compile_s = None
+
+
+def _train(cfg, trainer, ckpt, log, stop) -> dict:
+    import numpy as np
+
+    from elvis_mjx import outputs
+    from elvis_mjx.cadence import Deadline, Every
+
+    logdir, t0 = pathlib.Path(cfg.logdir), time.time()
+    carry, last_eval, purge = restore(cfg, trainer, ckpt, log)
+    env_steps = int(carry.env_steps)
     if cfg.resume and env_steps >= cfg.steps:
         log(f"the run in {logdir} is finished ({env_steps} of --steps {cfg.steps}); a larger --steps goes on")
-        return result(None)
+        return outcome(cfg, carry, last_eval, t0, None, None)
     logdir.mkdir(parents=True, exist_ok=True)
     (logdir / "config.json").write_text(cfg.replace(resume=False).to_json())  # what the run is
     logger = outputs.MetricsLogger(logdir, cfg.tensorboard, purge_step=purge, first_seed=cfg.seed)
-    evaluate = jax.jit(trainer.evaluate)
-    steps_per_chunk = cfg.chunk_steps * cfg.num_envs
-    next_eval = (env_steps // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else None
-    next_ckpt = (env_steps // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-    bar = None
-    if cfg.progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=cfg.steps, initial=env_steps, unit="step", dynamic_ncols=True, file=sys.stdout)
-    stopped = None
-
-    random_return = []  # measured at the first evaluation of this process, logged beside each
-
-    def do_eval(step):
-        nonlocal last_eval, carry
-        t = time.time()
-        if not random_return:
-            rand = jax.jit(trainer.random_return)(jax.random.PRNGKey(cfg.seed + 2))
-            random_return.append(float(np.mean(np.asarray(rand))))
-        keys = trainer.per_seed(lambda k: jax.random.fold_in(k, step))(trainer.seed_keys(cfg.seed + 1))
-        returns, recs, extra = evaluate(carry, keys)
-        returns = np.asarray(returns).reshape(cfg.seeds, -1)  # [seeds, episodes]
-        recs = jax.tree.map(lambda x: np.asarray(x) if cfg.seeds > 1 else np.asarray(x)[None], recs)  # [seeds, ...]
-        per_seed = returns.mean(1)
-        last_eval = float(per_seed.mean())
-        carry = trainer.note_eval(carry, per_seed if cfg.seeds > 1 else last_eval)
-        stat = lambda v: v.tolist() if cfg.seeds > 1 else float(v[0])  # noqa: E731 - one value per seed
-        logger.log(
-            step,
-            {
-                "eval/return_mean": stat(per_seed),
-                "eval/return_std": stat(returns.std(1)),
-                "eval/return_min": stat(returns.min(1)),
-                "eval/return_max": stat(returns.max(1)),
-                "eval/random_return": random_return[0],
-                "perf/eval_seconds": time.time() - t,
-                **{f"eval/{k}": stat(np.asarray(v).reshape(cfg.seeds, -1).mean(1)) for k, v in extra.items()},
-            },
-        )
-        outputs.plot_curves(logdir, f"{cfg.task} ({cfg.agent})")
-        if cfg.video:  # the first seed's episode
-            (logdir / "videos").mkdir(exist_ok=True)
-            outputs.write_video(logdir / "videos" / f"eval_{step:09d}.mp4", recs.obs[0], recs.recon[0])
-        if cfg.rollouts:  # rollouts/ (a lone run), rollouts/seed_I/ for each seed index I
-            for i in range(cfg.seeds):
-                folder = rollout.folder(logdir, i, cfg.seeds)
-                folder.mkdir(parents=True, exist_ok=True)
-                rec = jax.tree.map(lambda x: x[i], recs)  # noqa: B023 - used at once
-                rollout.write(folder / f"eval_{step:09d}.npz", cfg.task, step, rec, returns[i])
-
+    evals = Evaluations(cfg, trainer, logger, last_eval)
+    eval_due, ckpt_due = Every.after(cfg.eval_every, env_steps), Every.after(cfg.checkpoint_every, env_steps)
+    time_up, steps_per_chunk = Deadline(cfg.time_limit, t0), cfg.chunk_steps * cfg.num_envs
+    bar, stopped, compile_s = progress_bar(cfg, env_steps), None, None
     while env_steps < cfg.steps and not stopped:
         t = time.time()
         carry, summary = trainer.run_chunk(carry)
         dt = time.time() - t
-        if compile_s is None and not cfg.resume:
-            compile_s = dt
+        compile_s = dt if compile_s is None and not cfg.resume else compile_s
         env_steps = int(carry.env_steps)
-        summary["perf/sps"] = steps_per_chunk / dt
-        summary["perf/chunk_seconds"] = dt
-        summary["train/replay_ratio"] = cfg.replay_ratio
+        summary.update(
+            {"perf/sps": steps_per_chunk / dt, "perf/chunk_seconds": dt, "train/replay_ratio": cfg.replay_ratio}
+        )
         logger.log(env_steps, summary)
-        if bar is not None:
-            bar.update(steps_per_chunk)
-            bar.set_postfix(
-                sps=f"{summary['perf/sps']:.0f}",
-                eval=f"{last_eval:.1f}",
-                wm=f"{np.mean(summary.get('loss/world_model', 0)):.1f}",
-                refresh=False,
-            )
-        if next_eval is not None and env_steps >= next_eval:
-            do_eval(env_steps)
-            next_eval += cfg.eval_every
-        if env_steps >= next_ckpt or env_steps >= cfg.steps:
+        show(bar, steps_per_chunk, summary, evals.last)
+        if eval_due.due(env_steps):
+            carry = evals(carry, env_steps)
+        if ckpt_due.due(env_steps) or env_steps >= cfg.steps:
             ckpt.save(env_steps, carry)
-            next_ckpt += cfg.checkpoint_every
         if env_steps >= cfg.steps:
             break
-        if stop is not None and stop.signal:
-            stopped = stop.signal
-        elif cfg.time_limit and time.time() - t0 >= cfg.time_limit:
-            stopped = "time_limit"
+        stopped = stop.signal if stop is not None and stop.signal else ("time_limit" if time_up.due() else None)
         if stopped:
             log(f"stopping at {env_steps} agent steps ({stopped}); go on with --resume --logdir {logdir}")
-    if not stopped and (not cfg.eval_every or not (logdir / "metrics.jsonl").exists() or np.isnan(last_eval)):
-        do_eval(env_steps)
+    if not stopped and (not cfg.eval_every or not (logdir / "metrics.jsonl").exists() or np.isnan(evals.last)):
+        carry = evals(carry, env_steps)
     if ckpt.latest_step() != env_steps:
         ckpt.save(env_steps, carry)
     if bar is not None:
         bar.close()
     logger.close()
-    return result(stopped)
+    return outcome(cfg, carry, evals.last, t0, compile_s, stopped)
 
 
 def main(argv: list[str] | None = None) -> int:

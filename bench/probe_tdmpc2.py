@@ -52,15 +52,15 @@ def main():
     def stats(replay, params, key):  # arguments, not closed over: the replay is hundreds of MiB
         batch = RB.sample(replay, key, tr.agent.batch_size, tr.agent.seq_len)
         w = TD.windows(batch, tcfg)
-        z = model.apply(params, w["obs"], method=TD.Model.encode)  # [H+1, B, latent]
-        pred = model.apply(params, z[:-1], w["action"], method=TD.Model.next)  # one step from each real z
-        valid = w["valid"][0]  # the first transition of each window
+        z = model.apply(params, w.obs, method=TD.Model.encode)  # [H+1, B, latent]
+        pred = model.apply(params, z[:-1], w.action, method=TD.Model.next)  # one step from each real z
+        valid = w.valid[0]  # the first transition of each window
         flat = z.reshape(-1, z.shape[-1])
         spread = jnp.mean(jnp.var(flat, 0))
         cons = jnp.sum(valid * jnp.mean((pred[0] - z[1]) ** 2, -1)) / jnp.maximum(valid.sum(), 1)
         groups = flat.reshape(flat.shape[0], -1, tcfg.simnorm_dim)
-        r_hat = two_hot.mean(model.apply(params, z[:-1], w["action"], method=TD.Model.reward))
-        r = w["reward"]
+        r_hat = two_hot.mean(model.apply(params, z[:-1], w.action, method=TD.Model.reward))
+        r = w.reward
         r2 = 1 - jnp.mean((r_hat - r) ** 2) / jnp.maximum(jnp.var(r), 1e-12)
         return spread, cons, jnp.mean(jnp.max(groups, -1)), r2, jnp.var(r)
 

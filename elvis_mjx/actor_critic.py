@@ -143,8 +143,7 @@ def gaussian_logprob(x, mean, std):
     return jnp.sum(-0.5 * z**2 - jnp.log(std) - 0.5 * jnp.log(2 * jnp.pi), -1)
 
 
-@struct.dataclass
-class ActorSample:
+class ActorSample(struct.PyTreeNode):
     """One draw of the actor: `raw` x = mean + std ε [..., A], the Gaussian's own sample, which the
     REINFORCE score log π(x) is taken at; `action` = bound(x) [..., A], what the world model and the
     environment receive (as the replay stores real actions). Scoring bound(x) instead biases the
@@ -161,8 +160,7 @@ def sample_action(mean, std, key) -> ActorSample:
     return ActorSample(raw, bound(raw))
 
 
-@struct.dataclass
-class ACNorms:
+class ACNorms(struct.PyTreeNode):
     """Running statistics carried with the agent: the λ gate's scales and the return scale S."""
 
     lam: R.LambdaScales
@@ -202,13 +200,25 @@ def critic_values(nets: Nets, critic_params, feat):
     return nets.two_hot.mean(nets.critics.apply(critic_params, feat))
 
 
-def imagined_return(nets: Nets, params, feats, lam_scales: R.LambdaScales):
+class ImaginedReturn(struct.PyTreeNode):
+    """The shared return along T = H + 1 imagined states s_0..s_H, time-major.
+
+    ret G [T-1, ...] for s_0..s_{T-2}; lambdas λ_t [T, ...]; mu μ_t [T, ...] (the online critics'
+    mean); weight [T, ...] (the probability that the episode still runs, no gradient); norm [T, ...]
+    (the normalised signal behind λ_t; zeros for fixed λ)."""
+
+    ret: jax.Array
+    lambdas: jax.Array
+    mu: jax.Array
+    weight: jax.Array
+    norm: jax.Array
+
+
+def imagined_return(nets: Nets, params, feats, lam_scales: R.LambdaScales) -> ImaginedReturn:
     """The shared return along imagined features [T, ...] (T = H + 1 states s_0..s_H).
 
     rewards r_t = reward head at s_{t+1}, discount γ·cont(s_{t+1}), values μ_t = the mean of the
     online critics (the reference bootstraps from them too; the slow copy only regularises).
-    Returns (G [T-1, ...] for s_0..s_{T-2}, lambdas [T, ...], μ [T, ...], weights [T, ...],
-    gate norm [T, ...] (the normalised signal behind λ_t; zeros for fixed λ)).
     """
     c = nets.ac_cfg
     wm_params = params["wm"]
@@ -233,7 +243,7 @@ def imagined_return(nets: Nets, params, feats, lam_scales: R.LambdaScales):
     # Weight of each imagined state: probability that the episode is still running.
     weight = jnp.cumprod(jnp.concatenate([jnp.ones_like(mu[..., :1]), g_next[..., :-1] / c.discount], -1), -1)
     first = lambda x: jnp.moveaxis(x, -1, 0)
-    return first(ret)[:-1], first(lambdas), first(mu), jax.lax.stop_gradient(first(weight)), first(norm)
+    return ImaginedReturn(first(ret)[:-1], first(lambdas), first(mu), jax.lax.stop_gradient(first(weight)), first(norm))
 
 
 def imagine_with_actor(nets: Nets, params, start: Belief, key):
@@ -275,7 +285,19 @@ def step_weights(rho: float, horizon: int) -> jax.Array:
     return (rho ** jnp.arange(horizon, dtype=jnp.float32))[:, None]
 
 
-def actor_loss(nets: Nets, actor_params, params, start: Belief, norms: ACNorms, key):
+class ActorLossAux(struct.PyTreeNode):
+    """What the actor's loss hands on to the critics' loss and the update (no gradients): the
+    imagined features feats [H+1, N, F], the return ret [H, N] and weights weight [H+1, N] the
+    critics regress on, the updated return scale, and the actor's metrics {name: f32 []}."""
+
+    feats: jax.Array
+    ret: jax.Array
+    weight: jax.Array
+    ret_scale: R.RunningScale
+    metrics: dict[str, jax.Array]
+
+
+def actor_loss(nets: Nets, actor_params, params, start: Belief, norms: ACNorms, key) -> tuple[jax.Array, ActorLossAux]:
     """The actor's loss on imagined rollouts from start [N] (world model and critics frozen).
 
     advantage A_t = (G_t - μ_t) / max(S, 1), S the running P95 - P5 of G_0 (reference `scale`);
@@ -291,7 +313,8 @@ def actor_loss(nets: Nets, actor_params, params, start: Belief, norms: ACNorms, 
     with jax.named_scope("imagine"):
         feats, draws, ents = imagine_with_actor(nets, roll_params, start, key)
     with jax.named_scope("lambda_return"):
-        ret, lambdas, mu, weight, _ = imagined_return(nets, roll_params, feats, norms.lam)
+        imag = imagined_return(nets, roll_params, feats, norms.lam)
+    ret, mu, weight = imag.ret, imag.mu, imag.weight
     ret_scale = R.update_scale(norms.ret, ret[0], c.return_norm_rate)
     den = sg(jnp.maximum(ret_scale.value, 1.0))
     adv = (ret - sg(mu[:-1])) / den
@@ -302,24 +325,18 @@ def actor_loss(nets: Nets, actor_params, params, start: Belief, norms: ACNorms, 
         loss = reinforce_loss(mean, std, draws.raw, adv, w, c.entropy)
     else:
         loss = -jnp.mean(w * (adv + c.entropy * ents))
-    aux = {
-        "feats": sg(feats),
-        "ret": sg(ret),
-        "weight": weight,
-        "ret_scale": ret_scale,
-        "metrics": {
-            "loss/actor": loss,
-            "train/imag_return": jnp.mean(ret),
-            "train/advantage_abs": jnp.mean(jnp.abs(adv)),
-            "train/advantage_mean": jnp.mean(adv),
-            "train/actor_std": jnp.mean(std),
-            "train/actor_at_bound": jnp.mean((jnp.abs(draws.raw) > 1.0).astype(jnp.float32)),
-            "train/lambda_mean": jnp.mean(lambdas),
-            "train/actor_entropy": jnp.mean(ents),
-            "train/return_scale": den,
-        },
+    metrics = {
+        "loss/actor": loss,
+        "train/imag_return": jnp.mean(ret),
+        "train/advantage_abs": jnp.mean(jnp.abs(adv)),
+        "train/advantage_mean": jnp.mean(adv),
+        "train/actor_std": jnp.mean(std),
+        "train/actor_at_bound": jnp.mean((jnp.abs(draws.raw) > 1.0).astype(jnp.float32)),
+        "train/lambda_mean": jnp.mean(imag.lambdas),
+        "train/actor_entropy": jnp.mean(ents),
+        "train/return_scale": den,
     }
-    return loss, aux
+    return loss, ActorLossAux(sg(feats), sg(ret), weight, ret_scale, metrics)
 
 
 def slow_value(nets: Nets, slow_params, feats, key):

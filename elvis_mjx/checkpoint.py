@@ -71,7 +71,7 @@ class CheckpointError(RuntimeError):
 def newest_verified(directory: pathlib.Path, steps) -> tuple[int | None, list[tuple[int, str]]]:
     """The newest of `steps` whose folder verifies (None if none does), and the newer ones that do
     not, each with what is wrong; reads only."""
-    failed = []
+    failed: list[tuple[int, str]] = []
     for step in sorted(steps, reverse=True):
         problem = verify(directory / str(step))
         if problem is None:

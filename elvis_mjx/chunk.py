@@ -20,8 +20,7 @@ from tasks.base import EnvState
 from tasks.batched import BatchedEnv
 
 
-@struct.dataclass
-class TrainCarry:
+class TrainCarry(struct.PyTreeNode):
     """Everything a run needs to continue exactly: envs, acting state, replay, learner, key."""
 
     env: EnvState  # [B]
@@ -40,16 +39,43 @@ def seed_axis(seeds: int) -> Callable:
     return (lambda fn, **kw: jax.vmap(fn, **kw)) if seeds > 1 else (lambda fn, **kw: fn)
 
 
-def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, host_updates: bool) -> Callable:
-    """chunk(carry) -> (carry, summary): `cfg.chunk_steps` loop steps in one `lax.scan`; with
-    host updates the update phases due are only counted (run_chunk runs them after the scan).
+class Schedule(struct.PyTreeNode):
+    """What a loop step does, decided once for all seeds from the shared counters (bool [] each)."""
 
-    With `cfg.seeds` > 1 the per-seed work (envs, acting, replay, updates) is vmapped over the seed
-    axis, while the schedule (seed phase, pretraining, update phases) is decided once for all seeds
-    from the shared counters: every seed's replay fills in step with the others, so the decisions
-    stay `lax.cond`s (vmapping a cond on a per-seed predicate would run both branches)."""
-    seq_len, n_pretrain, action_size = agent.seq_len, cfg.pretrain_update_count, env.action_size
-    per_seed = seed_axis(cfg.seeds)
+    seed_phase: jax.Array  # act uniformly at random (before cfg.train.seed_steps agent steps)
+    pretrain_now: jax.Array  # run the seed-data pretraining first (once, right after the seed phase)
+    should_train: jax.Array  # an update phase falls due
+
+
+class SeedStep(struct.PyTreeNode):
+    """One seed's part of a loop step: its envs [N], acting state, replay, learner and key."""
+
+    env: EnvState
+    act: Any
+    replay: RB.Replay
+    agent: AgentState
+    key: jax.Array
+
+
+class StepOutput(struct.PyTreeNode):
+    """One seed's per-loop-step outputs (f32 [] each; [chunk_steps] once the scan stacks them)."""
+
+    ep_return_sum: jax.Array  # returns of the episodes that ended, summed
+    ep_count: jax.Array  # episodes that ended
+    reward_mean: jax.Array  # mean reward over the envs
+    metrics: dict[str, jax.Array]  # the update phase's metrics (zeros when none ran or host updates)
+
+
+class ChunkSummary(struct.PyTreeNode):
+    """A chunk's summary: metrics {name: f32 [] or [seeds]} for the log, and the count of update
+    phases that fell due (int [] shared by all seeds), which the host-update path runs."""
+
+    metrics: dict[str, jax.Array]
+    update_phases: jax.Array
+
+
+def make_add_row(agent: Agent) -> Callable:
+    """add_row(env_state, act_state, replay) -> replay with the loop step's row for every env."""
     stored = agent.latent is not None  # the replay keeps the belief before each obs
 
     def add_row(e: EnvState, act, replay: RB.Replay) -> RB.Replay:
@@ -64,12 +90,20 @@ def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, hos
         )
         return RB.add(replay, row)
 
-    def seed_step(e: EnvState, act, replay, agent_state, key, seed_phase, pretrain_now, should_train):
-        """One seed's loop step after its replay write; the three flags are the same for all seeds."""
-        key, k_act, k_upd, k_pre = jax.random.split(key, 4)
+    return add_row
+
+
+def make_seed_step(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, host_updates: bool) -> Callable:
+    """seed_step(SeedStep, Schedule) -> (SeedStep, StepOutput): one seed's loop step after its replay
+    write: pretraining when due, acting (random in the seed phase), the env step, an update phase."""
+    n_pretrain, action_size = cfg.pretrain_update_count, env.action_size
+
+    def seed_step(s: SeedStep, plan: Schedule) -> tuple[SeedStep, StepOutput]:
+        e, act, replay, agent_state = s.env, s.act, s.replay, s.agent
+        key, k_act, k_upd, k_pre = jax.random.split(s.key, 4)
         # The first step after the seed phase first pretrains on the seed data, then acts.
         agent_state, replay = jax.lax.cond(
-            pretrain_now,
+            plan.pretrain_now,
             lambda: updates.phase(agent_state, replay, k_pre, n_pretrain, agent.pretrain)[:2],
             lambda: (agent_state, replay),
         )
@@ -82,27 +116,62 @@ def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, hos
             a, st, _ = agent.act(agent_state, act, e.obs, e.first, k_act, True)
             return a, st
 
-        action, act_state = jax.lax.cond(seed_phase, random_act, policy_act, None)
+        action, act_state = jax.lax.cond(plan.seed_phase, random_act, policy_act, None)
         new_env = env.step(e, action)
         if host_updates:  # counted here ("trained"), run after the chunk by run_chunk
             metrics = updates.zeros()
         else:
             agent_state, replay, metrics = jax.lax.cond(
-                should_train,
+                plan.should_train,
                 lambda: updates.phase(agent_state, replay, k_upd),
                 lambda: (agent_state, replay, updates.zeros()),
             )
         finished = new_env.done
-        out = {
-            "ep_return_sum": jnp.sum(jnp.where(finished, new_env.metrics["episode_return"], 0.0)),
-            "ep_count": jnp.sum(finished.astype(jnp.float32)),
-            "reward_mean": jnp.mean(new_env.reward),
-            **metrics,
-        }
-        return new_env, act_state, replay, agent_state, key, out
+        out = StepOutput(
+            ep_return_sum=jnp.sum(jnp.where(finished, new_env.metrics["episode_return"], 0.0)),
+            ep_count=jnp.sum(finished.astype(jnp.float32)),
+            reward_mean=jnp.mean(new_env.reward),
+            metrics=metrics,
+        )
+        return SeedStep(new_env, act_state, replay, agent_state, key), out
 
-    def loop_step(carry: TrainCarry, _):
-        replay = per_seed(add_row)(carry.env, carry.act, carry.replay)
+    return seed_step
+
+
+def make_summarize(updates: Updates) -> Callable:
+    """summarize(outs StepOutput [chunk_steps], trained f32 [chunk_steps], agent_state, env_state) ->
+    one seed's chunk metrics: update metrics averaged over the steps that trained, episodes, health."""
+
+    def summarize(outs: StepOutput, trained, agent_state: AgentState, env_state: EnvState) -> dict:
+        n_train, episodes = jnp.sum(trained), jnp.sum(outs.ep_count)
+        summary = {k: jnp.sum(outs.metrics[k] * trained) / jnp.maximum(n_train, 1.0) for k in updates.names}
+        summary["train/episodes"] = episodes
+        summary["train/episode_return"] = jnp.sum(outs.ep_return_sum) / jnp.maximum(episodes, 1.0)
+        summary["train/reward_mean"] = jnp.mean(outs.reward_mean)
+        summary["train/updates_skipped_total"] = agent_state.skipped.astype(jnp.float32)
+        summary["train/nonfinite_env_resets"] = jnp.sum(env_state.metrics["nonfinite"])
+        return summary
+
+    return summarize
+
+
+def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, host_updates: bool) -> Callable:
+    """chunk(carry) -> (carry, ChunkSummary): `cfg.chunk_steps` loop steps in one `lax.scan`; with
+    host updates the update phases due are only counted (run_chunk runs them after the scan).
+
+    With `cfg.seeds` > 1 the per-seed work (envs, acting, replay, updates) is vmapped over the seed
+    axis, while the schedule (seed phase, pretraining, update phases) is decided once for all seeds
+    from the shared counters: every seed's replay fills in step with the others, so the decisions
+    stay `lax.cond`s (vmapping a cond on a per-seed predicate would run both branches)."""
+    seq_len, n_pretrain = agent.seq_len, cfg.pretrain_update_count
+    per_seed = seed_axis(cfg.seeds)
+    add_row, seed_step, summarize = (
+        make_add_row(agent),
+        make_seed_step(cfg, agent, env, updates, host_updates),
+        make_summarize(updates),
+    )
+
+    def schedule(carry: TrainCarry, replay: RB.Replay) -> Schedule:
         size = per_seed(RB.size)(replay)
         size = size[0] if cfg.seeds > 1 else size  # the same for every seed
         seed_phase = carry.env_steps < cfg.train.seed_steps
@@ -113,40 +182,33 @@ def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, hos
             & (size >= seq_len)
             & (cfg.train.updates_per_train > 0)
         )
-        step = lambda *a: seed_step(*a, seed_phase, pretrain_now, should_train)
-        env_state, act, replay, agent_state, key, out = per_seed(step)(
-            carry.env, carry.act, replay, carry.agent, carry.key
+        return Schedule(seed_phase, pretrain_now, should_train)
+
+    def loop_step(carry: TrainCarry, _):
+        replay = per_seed(add_row)(carry.env, carry.act, carry.replay)
+        plan = schedule(carry, replay)
+        s, out = per_seed(seed_step, in_axes=(0, None))(
+            SeedStep(carry.env, carry.act, replay, carry.agent, carry.key), plan
         )
         new = TrainCarry(
-            env=env_state,
-            act=act,
-            replay=replay,
-            agent=agent_state,
-            key=key,
+            env=s.env,
+            act=s.act,
+            replay=s.replay,
+            agent=s.agent,
+            key=s.key,
             env_steps=carry.env_steps + cfg.num_envs,
             loop_steps=carry.loop_steps + 1,
-            pretrained=carry.pretrained | pretrain_now,
+            pretrained=carry.pretrained | plan.pretrain_now,
         )
-        return new, (should_train.astype(jnp.float32), pretrain_now.astype(jnp.float32), out)
+        return new, (plan.should_train.astype(jnp.float32), plan.pretrain_now.astype(jnp.float32), out)
 
-    def summarize(outs, trained, agent_state, env_state):
-        """One seed's chunk summary from its per-step outputs [chunk_steps]."""
-        n_train, episodes = jnp.sum(trained), jnp.sum(outs["ep_count"])
-        summary = {k: jnp.sum(outs[k] * trained) / jnp.maximum(n_train, 1.0) for k in updates.names}
-        summary["train/episodes"] = episodes
-        summary["train/episode_return"] = jnp.sum(outs["ep_return_sum"]) / jnp.maximum(episodes, 1.0)
-        summary["train/reward_mean"] = jnp.mean(outs["reward_mean"])
-        summary["train/updates_skipped_total"] = agent_state.skipped.astype(jnp.float32)
-        summary["train/nonfinite_env_resets"] = jnp.sum(env_state.metrics["nonfinite"])
-        return summary
-
-    def chunk(carry: TrainCarry):
+    def chunk(carry: TrainCarry) -> tuple[TrainCarry, ChunkSummary]:
         carry, (trained, pretrained_now, outs) = jax.lax.scan(loop_step, carry, None, length=cfg.chunk_steps)
         # outs: [chunk_steps] leaves, [chunk_steps, seeds] in a multi-seed run.
-        summary = per_seed(summarize, in_axes=(1, None, 0, 0))(outs, trained, carry.agent, carry.env)
-        summary["train/update_phases"] = jnp.sum(trained)
-        summary["train/pretrain_updates"] = jnp.sum(pretrained_now) * n_pretrain
-        return carry, summary
+        metrics = per_seed(summarize, in_axes=(1, None, 0, 0))(outs, trained, carry.agent, carry.env)
+        metrics["train/update_phases"] = jnp.sum(trained)
+        metrics["train/pretrain_updates"] = jnp.sum(pretrained_now) * n_pretrain
+        return carry, ChunkSummary(metrics, metrics["train/update_phases"])
 
     return chunk
 
@@ -159,10 +221,11 @@ def make_run_chunk(cfg: Config, chunk: Callable, updates: Updates, host_updates:
     chunk_jit = jax.jit(chunk, donate_argnums=0)
     update_jit = jax.jit(per_seed(updates.once), donate_argnums=(0, 1))
 
-    def run_chunk(carry: TrainCarry):
-        carry, summary = chunk_jit(carry)
+    def run_chunk(carry: TrainCarry) -> tuple[TrainCarry, dict]:
+        carry, out = chunk_jit(carry)
+        summary = out.metrics
         if host_updates:
-            n = int(summary["train/update_phases"]) * cfg.train.updates_per_train
+            n = int(out.update_phases) * cfg.train.updates_per_train
             # Keys from the carry's key (already advanced by the chunk): resumes stay exact.
             split = lambda k: jax.random.split(jax.random.fold_in(k, 1), max(n, 1))
             keys = per_seed(split)(carry.key)  # [n, 2], or [seeds, n, 2]; eager: n changes by chunk

@@ -185,6 +185,7 @@ def settings() -> tuple[Setting, ...]:
     for f in dataclasses.fields(Config):
         if f.name in SECTIONS:
             cls = f.default_factory
+            assert isinstance(cls, type)  # each section field defaults to its config class
             docs, derived = field_docs(cls), getattr(cls, "FROM_TASK", frozenset())
             out += [
                 Setting(f"{f.name}.{g.name}", g, docs.get(g.name, ""))
@@ -209,11 +210,11 @@ def field_docs(cls) -> dict[str, str]:
     except (OSError, TypeError):  # no source (a frozen install): flags without help
         return {}
     comments = {t.start[0]: t.string.lstrip("#").strip() for t in _tokens(src) if t.type == tokenize.COMMENT}
-    body = ast.parse(src).body[0].body
-    docs = {}
+    body = getattr(ast.parse(src).body[0], "body", [])
+    docs: dict[str, str] = {}
     for node, nxt in zip(body, [*body[1:], None], strict=True):
         if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
-            if isinstance(nxt, ast.Expr) and isinstance(getattr(nxt, "value", None), ast.Constant):
+            if isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
                 docs[node.target.id] = " ".join(str(nxt.value.value).split())
             elif node.end_lineno in comments:
                 docs[node.target.id] = comments[node.end_lineno]

@@ -57,7 +57,7 @@ def export_policy(trainer, agent_state, meta: dict, platforms: tuple[str, ...] =
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("step.jaxexport", bytes(exported.serialize()))
         init_buf = io.BytesIO()
-        np.savez(init_buf, **{f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves0)})
+        np.savez(init_buf, allow_pickle=False, **{f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves0)})
         z.writestr("init_state.npz", init_buf.getvalue())
         full = {
             "format": FORMAT,

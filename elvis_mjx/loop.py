@@ -44,7 +44,7 @@ class Trainer:
     task: tasks.Task
     mesh: Mesh
     init: Callable  # key (or seed_keys(seed)) -> TrainCarry
-    chunk: Callable  # carry -> (carry, summary): chunk_steps loop steps (pure; run_chunk jits it)
+    chunk: Callable  # carry -> (carry, chunk.ChunkSummary): chunk_steps loop steps (pure; run_chunk jits it)
     evaluate: Callable  # (carry, key) -> (returns [E], rollout.Rollout of env 0, task end metrics), each per seed
     random_return: Callable  # key -> returns [E] of uniform random actions on the eval envs
     shard: Callable  # carry -> carry placed on the mesh
@@ -65,24 +65,10 @@ def make_task(cfg: Config) -> tasks.Task:
     return tasks.make(cfg.task, **cfg.env.overrides())
 
 
-def make_trainer(cfg: Config, devices=None) -> Trainer:
-    devices = devices or jax.local_devices()
-    mesh = make_mesh(devices, cfg.num_envs)
-    task = make_task(cfg)
-    if task.config.obs_type != "pixels":
-        raise ValueError("training needs pixel observations")
-    env = BatchedEnv(task, cfg.num_envs)
-    eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
-    agent = agents.make(cfg, task)
-    seq_len, n_pretrain = agent.seq_len, cfg.pretrain_update_count
-    placement = cfg.train.update_placement
-    host_updates = placement == "host" or (placement == "auto" and devices[0].platform == "cpu")
-    layout = (cfg.num_envs, task.observation_shape, task.action_size, agent.latent)  # of the replay
-    new_replay = lambda capacity: RB.create(capacity, *layout)
-    nbytes = RB.check_fits(cfg.train.replay_capacity, *layout, seeds=cfg.seeds)
-    updates = make_updates(cfg.train, agent, jax.eval_shape(lambda: new_replay(cfg.num_envs * (seq_len + 1))))
-
-    per_seed = seed_axis(cfg.seeds)
+def make_init(cfg: Config, env: BatchedEnv, agent, new_replay: Callable) -> Callable:
+    """init(key [2], or keys [seeds, 2]) -> TrainCarry: each seed's state as its lone run's, the
+    counters (agent steps, loop steps, pretrained) once for all."""
+    n_pretrain = cfg.pretrain_update_count
 
     def init_one(key) -> TrainCarry:
         k_env, k_agent, key = jax.random.split(key, 3)
@@ -98,19 +84,40 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         )
 
     def init(key) -> TrainCarry:
-        """key [2] (a lone run), or keys [seeds, 2]: each seed's state as its lone run's, the
-        counters (agent steps, loop steps, pretrained) once for all."""
-        carry = per_seed(init_one)(key)
+        carry = seed_axis(cfg.seeds)(init_one)(key)
         if cfg.seeds > 1:
             carry = carry.replace(env_steps=jnp.int32(0), loop_steps=jnp.int32(0), pretrained=carry.pretrained[0])
         return carry
 
-    def seed_keys(seed: int) -> jax.Array:
-        """PRNGKey(seed), or the keys of the lone runs with --seed seed, seed + 1, ... stacked."""
-        if cfg.seeds == 1:
-            return jax.random.PRNGKey(seed)
-        return jnp.stack([jax.random.PRNGKey(seed + i) for i in range(cfg.seeds)])
+    return init
 
+
+def seed_keys(seed: int, seeds: int) -> jax.Array:
+    """PRNGKey(seed), or the keys of the lone runs with --seed seed, seed + 1, ... stacked [seeds, 2]."""
+    if seeds == 1:
+        return jax.random.PRNGKey(seed)
+    return jnp.stack([jax.random.PRNGKey(seed + i) for i in range(seeds)])
+
+
+def make_trainer(cfg: Config, devices=None) -> Trainer:
+    devices = devices or jax.local_devices()
+    mesh = make_mesh(devices, cfg.num_envs)
+    task = make_task(cfg)
+    if task.config.obs_type != "pixels":
+        raise ValueError("training needs pixel observations")
+    env = BatchedEnv(task, cfg.num_envs)
+    eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
+    agent = agents.make(cfg, task)
+    seq_len = agent.seq_len
+    placement = cfg.train.update_placement
+    host_updates = placement == "host" or (placement == "auto" and devices[0].platform == "cpu")
+    layout = (cfg.num_envs, task.observation_shape, task.action_size, agent.latent)  # of the replay
+    new_replay = lambda capacity: RB.create(capacity, *layout)
+    nbytes = RB.check_fits(cfg.train.replay_capacity, *layout, seeds=cfg.seeds)
+    updates = make_updates(cfg.train, agent, jax.eval_shape(lambda: new_replay(cfg.num_envs * (seq_len + 1))))
+
+    per_seed = seed_axis(cfg.seeds)
+    init = make_init(cfg, env, agent, new_replay)
     chunk = make_chunk(cfg, agent, env, updates, host_updates)
     evaluate = make_evaluate(agent, eval_env, task, task.episode_length, cfg.eval_episodes)
     return Trainer(
@@ -130,7 +137,7 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
         run_chunk=make_run_chunk(cfg, chunk, updates, host_updates),
         note_eval=lambda carry, mean_return: carry.replace(agent=per_seed(agent.note_eval)(carry.agent, mean_return)),
         seeds=cfg.seeds,
-        seed_keys=seed_keys,
+        seed_keys=lambda seed: seed_keys(seed, cfg.seeds),
         per_seed=per_seed,
     )
 

@@ -34,9 +34,9 @@ class MetricsLogger:
         per seed of a multi-seed run) is written as its mean under its name and as the list under
         row["seeds"][name] (null for a non-finite seed); TensorBoard gets NAME/seed_S per seed."""
         per_seed = {k: [float(x) for x in v] for k, v in metrics.items() if isinstance(v, list | tuple)}
-        clean = {k: float(np.mean(per_seed[k])) if k in per_seed else float(v) for k, v in metrics.items()}
-        clean = {k: v for k, v in clean.items() if math.isfinite(v)}
-        row = {"step": int(step), "time": time.time(), **clean}
+        means = {k: float(np.mean(per_seed[k])) if k in per_seed else float(v) for k, v in metrics.items()}
+        clean = {k: v for k, v in means.items() if math.isfinite(v)}
+        row: dict[str, object] = {"step": int(step), "time": time.time(), **clean}
         if per_seed:
             row["seeds"] = {k: [x if math.isfinite(x) else None for x in v] for k, v in per_seed.items()}
         with self.path.open("a") as f:
@@ -44,8 +44,8 @@ class MetricsLogger:
         if self.writer is not None:
             for k, v in clean.items():
                 self.writer.add_scalar(k, v, int(step))
-            for k, v in per_seed.items():
-                for i, x in enumerate(v):
+            for k, xs in per_seed.items():
+                for i, x in enumerate(xs):
                     if math.isfinite(x):
                         self.writer.add_scalar(f"{k}/seed_{self.first_seed + i}", x, int(step))
             self.writer.flush()
@@ -127,7 +127,7 @@ def write_video(path: pathlib.Path, obs: np.ndarray, recon: np.ndarray, fps: int
 
     frames = np.concatenate([obs, recon], axis=2)
     t, h, w, _ = frames.shape
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w * scale, h * scale))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, (w * scale, h * scale))
     if not writer.isOpened():
         raise RuntimeError(f"opencv cannot write {path}")
     for f in frames:

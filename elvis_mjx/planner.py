@@ -78,8 +78,7 @@ class PlannerConfig:
         return (jnp.arange(self.modes) + 0.5) / self.modes
 
 
-@struct.dataclass
-class PlannerState:
+class PlannerState(struct.PyTreeNode):
     """Warm start carried across env steps: per-mode means [M, H, A] (already shifted)."""
 
     mean: jax.Array
@@ -90,8 +89,7 @@ class PlannerState:
         return cls(jnp.zeros((cfg.modes, cfg.horizon, action_size)), jnp.bool_(False))
 
 
-@struct.dataclass
-class PlanResult:
+class PlanResult(struct.PyTreeNode):
     action: jax.Array  # [A] executed action
     mean: jax.Array  # [M, H, A] per-mode means after the last iteration
     std: jax.Array  # [M, H, A]
@@ -136,6 +134,79 @@ def _policy_mask(cfg: PlannerConfig) -> np.ndarray:
     return np.arange(cfg.samples)[None, :] < counts[:, None]
 
 
+class Iterate(struct.PyTreeNode):
+    """The GMM after one MPPI iteration: mean, std [M, H, A], and the samples [M, K, H, A] it was
+    refit on with their scores [M, K] (-inf where not finite)."""
+
+    mean: jax.Array
+    std: jax.Array
+    samples: jax.Array
+    scores: jax.Array
+
+
+def initial_means(state: PlannerState, prior_actions: jax.Array, key: jax.Array, cfg: PlannerConfig) -> jax.Array:
+    """Each mode's starting mean [M, H, A]: its α-blend of the actor's prior a^π [H, A] with its own
+    warm-started mean (uniform random ones before the first plan of an episode)."""
+    a_dim = prior_actions.shape[-1]
+    rand = jax.random.uniform(key, (cfg.modes, cfg.horizon, a_dim), minval=-1.0, maxval=1.0)
+    # The random part is each mode's own warm-started mean once one exists (modes keep identity).
+    base = jnp.where(state.initialised, state.mean, rand)
+    alpha = cfg.alphas[:, None, None]
+    return alpha * prior_actions[None] + (1 - alpha) * base
+
+
+def make_iteration(score_fn: Callable, cfg: PlannerConfig, a_dim: int, policy_samples: jax.Array | None) -> Callable:
+    """iteration(Iterate, key) -> (Iterate, None): sample K sequences per mode around its mean (the
+    actor's candidates where `_policy_mask` says), score them, refit each mode on its elites."""
+    m, k, h = cfg.modes, cfg.samples, cfg.horizon
+    pmask = _policy_mask(cfg)
+    # The actor's candidates are the same sequences in every iteration, and the score function is
+    # deterministic: score them once, and each iteration only the Gaussian samples (static indices).
+    reuse = policy_samples is not None and cfg.reuse_policy_scores and pmask.any()
+    if reuse:
+        assert policy_samples is not None
+        pol_idx, rand_idx = np.flatnonzero(pmask), np.flatnonzero(~pmask)
+        pol_scores = score_fn(policy_samples.reshape(m * k, h, a_dim)[pol_idx])
+
+    def iteration(it: Iterate, key_l) -> tuple[Iterate, None]:
+        eps = jax.random.normal(key_l, (m, k, h, a_dim))
+        samples = jnp.clip(it.mean[:, None] + it.std[:, None] * eps, -1.0, 1.0)
+        if policy_samples is not None:
+            samples = jnp.where(pmask[:, :, None, None], policy_samples, samples)
+        flat = samples.reshape(m * k, h, a_dim)
+        if reuse:
+            scores = jnp.zeros(m * k).at[pol_idx].set(pol_scores).at[rand_idx].set(score_fn(flat[rand_idx]))
+            scores = scores.reshape(m, k)
+        else:
+            scores = score_fn(flat).reshape(m, k)
+        scores = jnp.where(jnp.isfinite(scores), scores, -jnp.inf)
+        w = mode_weights(_elite_scores(scores, cfg.elites), cfg.temperature, cfg.delta)
+        new_mean = jnp.einsum("mk,mkha->mha", w, samples)
+        var = jnp.einsum("mk,mkha->mha", w, (samples - new_mean[:, None]) ** 2) + cfg.eps
+        new_std = jnp.clip(jnp.sqrt(var), cfg.min_std, cfg.max_std)
+        return Iterate(new_mean, new_std, samples, scores), None
+
+    return iteration
+
+
+def select_action(it: Iterate, best_mode, k_sel, k_noise, cfg: PlannerConfig, explore_std: float) -> jax.Array:
+    """The executed action [A]: the best mode's mean first action (`select` mean) or a Gumbel-max
+    pick among its elites (reference code), plus exploration noise, clipped to [-1, 1]."""
+    if cfg.select == "mean":
+        action = it.mean[best_mode, 0]
+    else:
+        # Reference code: sample among the best mode's elites, Gumbel-max over tempered scores.
+        k = cfg.samples
+        top_s, top_i = jax.lax.top_k(it.scores[best_mode], min(cfg.elites or k, k))
+        z = (top_s - top_s[0]) / (jnp.abs(top_s[0]) + cfg.delta) / cfg.temperature
+        pick = jnp.argmax(z + jax.random.gumbel(k_sel, z.shape))
+        action = it.samples[best_mode, top_i[pick], 0]
+    if explore_std != 0:
+        noise_std = it.std[best_mode, 0] if explore_std < 0 else explore_std
+        action = action + noise_std * jax.random.normal(k_noise, action.shape)
+    return jnp.clip(action, -1.0, 1.0)
+
+
 def plan(
     score_fn: Callable[[jax.Array], jax.Array],
     state: PlannerState,
@@ -155,59 +226,16 @@ def plan(
     m, k, h = cfg.modes, cfg.samples, cfg.horizon
     a_dim = prior_actions.shape[-1]
     k_init, k_loop, k_sel, k_noise = jax.random.split(key, 4)
-    rand = jax.random.uniform(k_init, (m, h, a_dim), minval=-1.0, maxval=1.0)
-    # The random part is each mode's own warm-started mean once one exists (modes keep identity).
-    base = jnp.where(state.initialised, state.mean, rand)
-    alpha = cfg.alphas[:, None, None]
-    mean = alpha * prior_actions[None] + (1 - alpha) * base
-    std = jnp.full((m, h, a_dim), cfg.max_std)
-    pmask = _policy_mask(cfg)
-    # The actor's candidates are the same sequences in every iteration, and the score function is
-    # deterministic: score them once, and each iteration only the Gaussian samples (static indices).
-    reuse = policy_samples is not None and cfg.reuse_policy_scores and pmask.any()
-    if reuse:
-        pol_idx, rand_idx = np.flatnonzero(pmask), np.flatnonzero(~pmask)
-        pol_scores = score_fn(policy_samples.reshape(m * k, h, a_dim)[pol_idx])
-
-    def iteration(carry, key_l):
-        mean, std, _, _ = carry
-        eps = jax.random.normal(key_l, (m, k, h, a_dim))
-        samples = jnp.clip(mean[:, None] + std[:, None] * eps, -1.0, 1.0)
-        if policy_samples is not None:
-            samples = jnp.where(pmask[:, :, None, None], policy_samples, samples)
-        flat = samples.reshape(m * k, h, a_dim)
-        if reuse:
-            scores = jnp.zeros(m * k).at[pol_idx].set(pol_scores).at[rand_idx].set(score_fn(flat[rand_idx]))
-            scores = scores.reshape(m, k)
-        else:
-            scores = score_fn(flat).reshape(m, k)
-        scores = jnp.where(jnp.isfinite(scores), scores, -jnp.inf)
-        w = mode_weights(_elite_scores(scores, cfg.elites), cfg.temperature, cfg.delta)
-        new_mean = jnp.einsum("mk,mkha->mha", w, samples)
-        var = jnp.einsum("mk,mkha->mha", w, (samples - new_mean[:, None]) ** 2) + cfg.eps
-        new_std = jnp.clip(jnp.sqrt(var), cfg.min_std, cfg.max_std)
-        return (new_mean, new_std, samples, scores), None
-
-    init = (mean, std, jnp.zeros((m, k, h, a_dim)), jnp.zeros((m, k)))
-    (mean, std, samples, scores), _ = jax.lax.scan(iteration, init, jax.random.split(k_loop, cfg.iterations))
+    mean = initial_means(state, prior_actions, k_init, cfg)
+    init = Iterate(mean, jnp.full((m, h, a_dim), cfg.max_std), jnp.zeros((m, k, h, a_dim)), jnp.zeros((m, k)))
+    iteration = make_iteration(score_fn, cfg, a_dim, policy_samples)
+    it, _ = jax.lax.scan(iteration, init, jax.random.split(k_loop, cfg.iterations))
     # Modes are ranked by the score of their own mean sequence (the sequence whose first action is
     # executed); a mode whose elites straddle two optima then cannot win with a lucky sample.
-    mode_scores = score_fn(mean)
+    mode_scores = score_fn(it.mean)
     mode_scores = jnp.where(jnp.isfinite(mode_scores), mode_scores, -jnp.inf)
     best_mode = jnp.argmax(mode_scores).astype(jnp.int32)
-    if cfg.select == "mean":
-        action = mean[best_mode, 0]
-    else:
-        # Reference code: sample among the best mode's elites, Gumbel-max over tempered scores.
-        top_s, top_i = jax.lax.top_k(scores[best_mode], min(cfg.elites or k, k))
-        z = (top_s - top_s[0]) / (jnp.abs(top_s[0]) + cfg.delta) / cfg.temperature
-        pick = jnp.argmax(z + jax.random.gumbel(k_sel, z.shape))
-        action = samples[best_mode, top_i[pick], 0]
-    if explore_std != 0:
-        noise_std = std[best_mode, 0] if explore_std < 0 else explore_std
-        action = action + noise_std * jax.random.normal(k_noise, action.shape)
-    action = jnp.clip(action, -1.0, 1.0)
-    flat_scores = scores.reshape(-1)
-    top_scores, top_idx = jax.lax.top_k(flat_scores, min(cfg.top_k, m * k))
-    top_samples = samples.reshape(m * k, h, a_dim)[top_idx]
-    return PlanResult(action, mean, std, mode_scores, best_mode, top_samples, top_scores)
+    action = select_action(it, best_mode, k_sel, k_noise, cfg, explore_std)
+    top_scores, top_idx = jax.lax.top_k(it.scores.reshape(-1), min(cfg.top_k, m * k))
+    top_samples = it.samples.reshape(m * k, h, a_dim)[top_idx]
+    return PlanResult(action, it.mean, it.std, mode_scores, best_mode, top_samples, top_scores)

@@ -20,8 +20,7 @@ import numpy as np
 from flax import struct
 
 
-@struct.dataclass
-class Step:
+class Step(struct.PyTreeNode):
     """One step of one env (add the leading axes of a row, the storage or a batch).
 
     obs uint8 [H, W, 3]; action [A]: the action that led to obs (0 at an episode's first step);
@@ -39,8 +38,7 @@ class Step:
     belief_stoch: jax.Array | None = None
 
 
-@struct.dataclass
-class Replay:
+class Replay(struct.PyTreeNode):
     data: Step  # [C, B, ...]
     pos: jax.Array  # int32 [] rows written so far (slot = pos % C)
 
@@ -164,6 +162,7 @@ def write_latents(replay: Replay, t, env, deter, stoch_idx) -> Replay:
     buffer cannot occur (windows never cross the write pointer)."""
     rows, cols = t[:, 1:], jnp.broadcast_to(env[:, None], t[:, 1:].shape)
     d = replay.data
+    assert d.belief_deter is not None and d.belief_stoch is not None, "this replay stores no beliefs"
     return replay.replace(
         data=d.replace(
             belief_deter=d.belief_deter.at[rows, cols].set(deter[:, :-1].astype(jnp.bfloat16)),

@@ -95,8 +95,7 @@ def stratified_bootstrap(scores: np.ndarray, stat, reps: int = 2000, seed: int =
     for _ in range(reps):
         idx = rng.integers(0, runs, (runs, tasks))
         draws.append(np.asarray(stat(np.take_along_axis(scores, idx, 0))))
-    draws = np.stack(draws)
-    return point, np.percentile(draws, [2.5, 97.5], axis=0)
+    return point, np.percentile(np.stack(draws), [2.5, 97.5], axis=0)
 
 
 def mean_interval(values: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:

@@ -45,8 +45,7 @@ def lambda_return(rewards, values, lambdas, discount) -> jax.Array:
     return jnp.moveaxis(out, 0, -1)
 
 
-@struct.dataclass
-class NormState:
+class NormState(struct.PyTreeNode):
     """Running 5th/95th-percentile range (EMA, the first batch copied): TD-MPC2's Q scale. Scalars float32 []."""
 
     low: jax.Array
@@ -70,8 +69,7 @@ def update_norm(norm_state: NormState, x, rate: float = 0.01, update: bool = Tru
     return NormState(new_lo.astype(jnp.float32), new_hi.astype(jnp.float32), jnp.bool_(True))
 
 
-@struct.dataclass
-class RunningScale:
+class RunningScale(struct.PyTreeNode):
     """EMA of a batch's 5th percentile (`offset`) and of max(P95 - P5, 1) (`value`), both at one rate.
 
     The reference code's RunningScale: it starts at offset 0, value 1 and moves towards each batch's
@@ -95,8 +93,7 @@ def update_scale(scale: RunningScale, x, rate: float) -> RunningScale:
     return RunningScale(scale.offset + rate * (lo - scale.offset), scale.value + rate * (width - scale.value))
 
 
-@struct.dataclass
-class LambdaScales:
+class LambdaScales(struct.PyTreeNode):
     """The two running scales that normalise the λ_t gate, and which one is in force.
 
     ucb: of UCB = μ + β σ; spread: of the critics' relative spread 1 + σ / |μ|. The reference gates

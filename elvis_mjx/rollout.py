@@ -17,8 +17,7 @@ import numpy as np
 from flax import struct
 
 
-@struct.dataclass
-class Rollout:
+class Rollout(struct.PyTreeNode):
     """One episode of env 0, step-major [T, ...].
 
     obs, recon: uint8 [T, 64, 64, 3] the observation and the agent's reconstruction of it
@@ -116,7 +115,8 @@ def write(path: pathlib.Path, task: str, step: int, rollout: Rollout, returns) -
     """The rollout file (npz, written to a temp name then renamed)."""
     data = {k: np.asarray(v) for k, v in rollout.arrays().items()}
     tmp = path.with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, task=np.array(task), step=np.array(step), returns=np.asarray(returns), **data)
+    head = {"task": np.array(task), "step": np.array(step), "returns": np.asarray(returns)}
+    np.savez_compressed(tmp, allow_pickle=False, **head, **data)
     tmp.replace(path)
 
 

@@ -75,8 +75,7 @@ class WorldModelConfig:
         return {"float32": jnp.float32, "bfloat16": jnp.bfloat16}[self.dtype]
 
 
-@struct.dataclass
-class Belief:
+class Belief(struct.PyTreeNode):
     """deter [..., D], stoch [..., S, C] (one-hot sample), logits [..., S, C] (of its dist)."""
 
     deter: jax.Array

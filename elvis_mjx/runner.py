@@ -67,13 +67,13 @@ def read_frames(src: pathlib.Path, shape: tuple[int, ...]):
         files = sorted(p for p in src.iterdir() if p.is_file())
         if not files:
             raise ValueError(f"{src} holds no frames")
-        frames, missing = [], []
+        images, lost = [], []
         for p in files:
             img = cv2.imread(str(p), cv2.IMREAD_COLOR)
             ok = img is not None and img.shape == shape
-            frames.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if ok else np.zeros(shape, np.uint8))
-            missing.append(not ok)
-        frames, missing = np.stack(frames), np.asarray(missing)
+            images.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if img is not None and ok else np.zeros(shape, np.uint8))
+            lost.append(not ok)
+        frames, missing = np.stack(images), np.asarray(lost)
         first = np.zeros(len(files), bool)
     else:
         with np.load(src) as f:

@@ -10,4 +10,5 @@ export MUJOCO_GL="${MUJOCO_GL:-osmesa}" JAX_PLATFORMS="${JAX_PLATFORMS:-cpu}"
 # not). No cache: its verdicts on import order can outlive the modules they were based on.
 .venv/bin/ruff check --no-cache .
 .venv/bin/ruff format --no-cache --check .
+.venv/bin/python -m mypy --no-incremental  # the settings and the files: pyproject.toml, [tool.mypy]
 exec .venv/bin/python -m pytest -q -n "${TEST_WORKERS:-2}" --dist loadgroup "$@"

@@ -17,8 +17,8 @@ _DOMAIN_MODULES = DOMAINS  # one module per DMC domain, named as its MJCF file
 _EXTRA_MODULES = ("sand_spray", "toy_reach")
 
 
-def _registry() -> dict[str, type]:
-    reg: dict[str, type] = {}
+def _registry() -> dict[str, type[Task]]:
+    reg: dict[str, type[Task]] = {}
     for mod in _DOMAIN_MODULES + _EXTRA_MODULES:
         try:
             module = importlib.import_module(f"tasks.{mod}")

@@ -96,8 +96,7 @@ class EnvConfig:
         return out | {k: v for k, v in given.items() if v}
 
 
-@struct.dataclass
-class EnvState:
+class EnvState(struct.PyTreeNode):
     """State of ONE environment (add a leading [B] axis for a batch).
 
     data:    mjx.Data, forwarded (positions/velocities current) for the latest qpos/qvel.
@@ -281,6 +280,7 @@ class Task:
         """Returns (obs, dropped) where dropped is 1.0 if this pixel frame was blanked."""
         if self.config.obs_type == "state":
             return self.state_observation(data, info), jnp.float32(0.0)
+        assert self.renderer is not None  # pixel observations build one
         img = self.renderer.rgb(data)
         cfg = self.config
         k_drop, k_occ, k_pos = jax.random.split(key, 3)

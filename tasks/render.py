@@ -214,6 +214,37 @@ def _material_rgba(model, rgba, matid):
     return np.asarray(rgba, np.float32)
 
 
+def _floats3(v) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
+
+
+def _floats4(v) -> tuple[float, float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2]), float(v[3])
+
+
+def _mat_params(m: mujoco.MjModel, matid: int) -> tuple[float, float, float]:
+    """(specular, shininess, emission) of a material; MuJoCo's defaults without one."""
+    if matid < 0:
+        return 0.5, 0.5, 0.0
+    return float(m.mat_specular[matid]), float(m.mat_shininess[matid]), float(m.mat_emission[matid])
+
+
+def _site_prim(m: mujoco.MjModel, s: int) -> _Prim | None:
+    """Site s as an untextured primitive, None if it is hidden or has no solid shape."""
+    if int(m.site_group[s]) not in _VISIBLE_GROUPS:
+        return None
+    matid = int(m.site_matid[s])
+    rgba = _material_rgba(m, m.site_rgba[s], matid)
+    if rgba[3] <= 0:
+        return None
+    stype = int(m.site_type[s])
+    if stype not in SUPPORTED or SUPPORTED[stype] == "plane":
+        return None  # MuJoCo sites are spheres, capsules, ellipsoids, cylinders or boxes
+    spec, shin, emis = _mat_params(m, matid)
+    size, colour = _floats3(m.site_size[s]), _floats4(rgba)
+    return _Prim(SUPPORTED[stype], s, True, size, colour, spec, shin, emis, -1, (1.0, 1.0), False)
+
+
 class Renderer:
     """Renders one camera of `mj_model` from mjx.Data (jit- and vmap-able, any JAX backend)."""
 
@@ -247,89 +278,44 @@ class Renderer:
         self._rays_cam = np.stack([gx, gy, -np.ones_like(gx)], -1).reshape(-1, 3).astype(np.float32)
 
     def _collect_prims(self, m: mujoco.MjModel) -> list[_Prim]:
-        prims = []
+        """The visible geoms, then the visible sites, as primitives (geoms' 2D textures collected)."""
         tex_cache: dict[int, int] = {}
+        prims = [p for g in range(m.ngeom) if (p := self._geom_prim(m, g, tex_cache)) is not None]
+        return prims + [p for s in range(m.nsite) if (p := _site_prim(m, s)) is not None]
 
-        def texture_of(matid):
-            if matid < 0:
-                return -1, (1.0, 1.0), False
-            texids = np.atleast_1d(m.mat_texid[matid])
-            tex = int(texids[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)]) if texids.size > 1 else int(texids[0])
-            if tex < 0 or m.tex_type[tex] != mujoco.mjtTexture.mjTEXTURE_2D:
-                return -1, (1.0, 1.0), False
-            if tex not in tex_cache:
-                tex_cache[tex] = len(self._textures)
-                self._textures.append(_texture_2d(m, tex))
-            rep = tuple(float(v) for v in m.mat_texrepeat[matid])
-            return tex_cache[tex], rep, bool(m.mat_texuniform[matid])
+    def _geom_prim(self, m: mujoco.MjModel, g: int, tex_cache: dict[int, int]) -> _Prim | None:
+        """Geom g as a primitive, None if it is hidden; ValueError for a type the renderer lacks."""
+        if int(m.geom_group[g]) not in _VISIBLE_GROUPS:
+            return None
+        matid = int(m.geom_matid[g])
+        rgba = _material_rgba(m, m.geom_rgba[g], matid)
+        if rgba[3] <= 0:
+            return None
+        gtype = int(m.geom_type[g])
+        if gtype not in SUPPORTED:
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
+            raise ValueError(
+                f"geom {name!r} has type {mujoco.mjtGeom(gtype).name}, which the renderer "
+                f"does not support (supported: {sorted(SUPPORTED.values())})"
+            )
+        tex, rep, uni = self._texture_of(m, matid, tex_cache)
+        spec, shin, emis = _mat_params(m, matid)
+        size, colour = _floats3(m.geom_size[g]), _floats4(rgba)
+        return _Prim(SUPPORTED[gtype], g, False, size, colour, spec, shin, emis, tex, rep, uni)
 
-        def mat_params(matid):
-            if matid < 0:
-                return 0.5, 0.5, 0.0
-            return (
-                float(m.mat_specular[matid]),
-                float(m.mat_shininess[matid]),
-                float(m.mat_emission[matid]),
-            )
-
-        for g in range(m.ngeom):
-            if int(m.geom_group[g]) not in _VISIBLE_GROUPS:
-                continue
-            matid = int(m.geom_matid[g])
-            rgba = _material_rgba(m, m.geom_rgba[g], matid)
-            if rgba[3] <= 0:
-                continue
-            gtype = int(m.geom_type[g])
-            if gtype not in SUPPORTED:
-                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
-                raise ValueError(
-                    f"geom {name!r} has type {mujoco.mjtGeom(gtype).name}, which the renderer "
-                    f"does not support (supported: {sorted(SUPPORTED.values())})"
-                )
-            tex, rep, uni = texture_of(matid)
-            spec, shin, emis = mat_params(matid)
-            prims.append(
-                _Prim(
-                    SUPPORTED[gtype],
-                    g,
-                    False,
-                    tuple(float(v) for v in m.geom_size[g]),
-                    tuple(float(v) for v in rgba),
-                    spec,
-                    shin,
-                    emis,
-                    tex,
-                    rep,
-                    uni,
-                )
-            )
-        for s in range(m.nsite):
-            if int(m.site_group[s]) not in _VISIBLE_GROUPS:
-                continue
-            matid = int(m.site_matid[s])
-            rgba = _material_rgba(m, m.site_rgba[s], matid)
-            if rgba[3] <= 0:
-                continue
-            stype = int(m.site_type[s])
-            if stype not in SUPPORTED or SUPPORTED[stype] == "plane":
-                continue  # MuJoCo sites are spheres, capsules, ellipsoids, cylinders or boxes
-            spec, shin, emis = mat_params(matid)
-            prims.append(
-                _Prim(
-                    SUPPORTED[stype],
-                    s,
-                    True,
-                    tuple(float(v) for v in m.site_size[s]),
-                    tuple(float(v) for v in rgba),
-                    spec,
-                    shin,
-                    emis,
-                    -1,
-                    (1.0, 1.0),
-                    False,
-                )
-            )
-        return prims
+    def _texture_of(self, m: mujoco.MjModel, matid: int, tex_cache: dict[int, int]):
+        """(texture index in self._textures or -1, repeat, uniform) of material matid's 2D texture."""
+        if matid < 0:
+            return -1, (1.0, 1.0), False
+        texids = np.atleast_1d(m.mat_texid[matid])
+        tex = int(texids[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)]) if texids.size > 1 else int(texids[0])
+        if tex < 0 or m.tex_type[tex] != mujoco.mjtTexture.mjTEXTURE_2D:
+            return -1, (1.0, 1.0), False
+        if tex not in tex_cache:
+            tex_cache[tex] = len(self._textures)
+            self._textures.append(_texture_2d(m, tex))
+        rep = tuple(float(v) for v in m.mat_texrepeat[matid])
+        return tex_cache[tex], rep, bool(m.mat_texuniform[matid])
 
     # ------------------------------------------------------------------ casting
     def _camera_rays(self, data):

@@ -29,7 +29,9 @@ def reference_frames(name: str, n: int, seed: int = 0, stride: int = 7, size: in
     if physics.model.ngeom != task.mj_model.ngeom:
         raise RuntimeError(f"{name}: dm_control model has {physics.model.ngeom} geoms, ours {task.mj_model.ngeom}")
     renderer = mujoco.Renderer(physics.model.ptr, size, size)
-    states, rgbs, segs = [], [], []
+    states: list = []
+    rgbs: list[np.ndarray] = []
+    segs: list[np.ndarray] = []
     env.reset()
     steps = 0
     while len(states) < n:

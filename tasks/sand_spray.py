@@ -84,8 +84,7 @@ class SandSprayConfig:
             raise ValueError(f"randomize must be in [0, 1), got {self.randomize}")
 
 
-@struct.dataclass
-class SprayData:
+class SprayData(struct.PyTreeNode):
     """Physical state of one env. `qpos`/`qvel` name the nozzle so rollouts record it like DMC."""
 
     height: jax.Array  # float32 [G, G] layer thickness, m
@@ -279,8 +278,7 @@ def raster_path(task: SandSpray, lines: int = 8) -> jax.Array:
     return pts.reshape(-1, 2)
 
 
-@struct.dataclass
-class RasterState:
+class RasterState(struct.PyTreeNode):
     waypoint: jax.Array  # int32 [] index of the waypoint being approached
 
 

@@ -24,8 +24,7 @@ from tasks.base import EnvState, TaskConfig, finish_step
 SPEED, DT, BLOB = 1.0, 0.1, 0.3
 
 
-@struct.dataclass
-class PointData:
+class PointData(struct.PyTreeNode):
     qpos: jax.Array  # float32 [2] the point
     qvel: jax.Array  # float32 [2] its velocity
 

@@ -55,3 +55,40 @@ def test_the_loop_knows_agents_only_by_their_contract():
         assert not inside, (name, inside)
         assert not mods & {"elvis_mjx.actor_critic", "elvis_mjx.rssm", "elvis_mjx.planner"}, name
         assert len((ROOT / "elvis_mjx" / name).read_text().splitlines()) <= 250, name
+
+
+def test_no_function_is_longer_than_60_lines():
+    """A function that does one thing fits on a screen (bench/ scripts excepted)."""
+    long = []
+    for path in SOURCES:
+        if path.parent.name == "bench":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                if (n := node.end_lineno - node.lineno + 1) > 60:
+                    long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({n} lines)")
+    assert not long, long
+
+
+def test_the_agent_contract_says_every_signature():
+    """Each function of agents.base.Agent is typed by its Protocol (or a Callable with its argument
+    types), never a bare Callable."""
+    import dataclasses
+    import typing
+
+    from elvis_mjx.agents import base
+
+    hints = typing.get_type_hints(base.Agent)
+    functions = [
+        f.name
+        for f in dataclasses.fields(base.Agent)
+        if f.name not in ("batch_size", "seq_len", "latent", "plans", "parts")
+    ]
+    assert len(functions) >= 7, functions
+    for name in functions:
+        hint = hints[name]
+        if typing.get_origin(hint) is not None:  # Callable[[...], ...]
+            assert typing.get_args(hint) and typing.get_args(hint)[0] is not Ellipsis, name
+        else:
+            assert isinstance(hint, type) and issubclass(hint, typing.Protocol), (name, hint)
+            assert "__call__" in vars(hint), name

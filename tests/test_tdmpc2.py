@@ -60,13 +60,13 @@ def test_model_loss_matches_a_per_step_reference():
     state = agent.init(jax.random.PRNGKey(0))
     key = jax.random.PRNGKey(1)
     ks = jax.random.split(jax.random.PRNGKey(2), 4)
-    window = {
-        "obs": jax.random.randint(ks[0], (h + 1, b, 64, 64, 3 * cfg.frames), 0, 256).astype(jnp.uint8),
-        "action": jax.random.uniform(ks[1], (h, b, cfg.action_size), minval=-1, maxval=1),
-        "reward": jax.random.uniform(ks[2], (h, b), minval=0, maxval=2),
-        "cont": jnp.ones((h, b)),
-        "valid": jnp.ones((h, b)).at[2, 0].set(0.0),  # one transition across an episode start
-    }
+    window = TD.Window(
+        obs=jax.random.randint(ks[0], (h + 1, b, 64, 64, 3 * cfg.frames), 0, 256).astype(jnp.uint8),
+        action=jax.random.uniform(ks[1], (h, b, cfg.action_size), minval=-1, maxval=1),
+        reward=jax.random.uniform(ks[2], (h, b), minval=0, maxval=2),
+        cont=jnp.ones((h, b)),
+        valid=jnp.ones((h, b)).at[2, 0].set(0.0),  # one transition across an episode start
+    )
     params = TD.full_params(state.params)
     # Perturb the target heads so that target and online Q differ.
     target_q = jax.tree.map(lambda x: x + 0.05, state.params["target_q"])
@@ -77,12 +77,12 @@ def test_model_loss_matches_a_per_step_reference():
     _, k_pi, k_q = jax.random.split(key, 3)
     heads = np.asarray(jax.random.choice(k_q, cfg.num_q, (2,), replace=False))
     tparams = {"params": {**params["params"], "qs": target_q}}
-    z_obs = [ap(window["obs"][t], method=TD.Model.encode) for t in range(h + 1)]
+    z_obs = [ap(window.obs[t], method=TD.Model.encode) for t in range(h + 1)]
     pi_next = np.asarray(m.apply(params, jnp.stack(z_obs[1:]), k_pi, method=TD.Model.pi)[0])
     z = z_obs[0]
     cons = rew = val = 0.0
     for t in range(h):
-        a, r, w = np.asarray(window["action"][t]), np.asarray(window["reward"][t]), np.asarray(window["valid"][t])
+        a, r, w = np.asarray(window.action[t]), np.asarray(window.reward[t]), np.asarray(window.valid[t])
         q_next = np.asarray(m.apply(tparams, z_obs[t + 1], pi_next[t], method=TD.Model.q))
         v_next = np.min([_decode(q_next[i], cfg.num_bins, cfg.vmax) for i in heads], 0)
         td = r + cfg.discount * v_next

@@ -35,6 +35,7 @@ import socket
 import threading
 import time
 import traceback
+from typing import TYPE_CHECKING
 
 import numpy as np
 import viser
@@ -42,6 +43,9 @@ import viser
 from elvis_mjx.rollout import folder as rollout_folder
 from elvis_mjx.rollout import read as read_rollout
 from viewer import scene as S
+
+if TYPE_CHECKING:
+    import tasks
 
 MODE_COLOURS = [
     (230, 25, 75),
@@ -76,8 +80,8 @@ class Viewer:
         self.url = f"http://{host}:{self.port}"
         self.server = viser.ViserServer(host=host, port=self.port, verbose=False)
         self.lock = threading.RLock()
-        self.task = None
-        self.task_name = None
+        self.task: tasks.Task | None = None
+        self.task_name: str | None = None
         self.kin: S.Kinematics | None = None
         self.geoms: list[S.GeomMesh] = []
         self.episodes: tuple[str, ...] = (NONE,)
@@ -88,11 +92,11 @@ class Viewer:
         self._rollouts: dict[str, tuple[float, dict | str]] = {}  # name -> (mtime, rollout or error)
         self._stop = threading.Event()
         self._metrics_mtime = 0.0
-        self._last_report = None
+        self._last_report: str | None = None
         self.reload()
         self.refresh_curves()
         self.server.on_client_connect(self._connect)
-        self.server.on_client_disconnect(lambda client: self.views.pop(client.client_id, None))
+        self.server.on_client_disconnect(self._disconnect)
         self._threads = [
             threading.Thread(target=self._play_loop, daemon=True),
             threading.Thread(target=self._poll_loop, daemon=True),
@@ -102,6 +106,9 @@ class Viewer:
 
     def _connect(self, client):
         self.add_view(client.gui, client.scene, client.client_id)
+
+    def _disconnect(self, client) -> None:
+        self.views.pop(client.client_id, None)
 
     def add_view(self, gui, scene, key: int | None = None) -> View:
         """A view on these GUI and scene APIs: a client's own (key: its id), or the server's, which
@@ -154,20 +161,21 @@ class Viewer:
     def _build_task(self, task_name: str, cfg: dict):
         import tasks
 
-        self.task = tasks.make(task_name, action_repeat=cfg.get("env", {}).get("action_repeat", 2))
-        self.task_name = task_name
+        task = tasks.make(task_name, action_repeat=cfg.get("env", {}).get("action_repeat", 2))
+        self.task, self.task_name = task, task_name
         # A task on a MuJoCo model is posed by its kinematics; one without (sand_spray) is drawn from
         # what its rollout extras carry (a heightmap and the nozzle's position).
-        model = getattr(self.task, "mj_model", None)
+        model = getattr(task, "mj_model", None)
         if model is None:
             self.kin, self.geoms = None, []
+            centre = np.zeros(3)
         else:
-            self.kin = S.Kinematics(model, self.task.action_repeat * self.task.n_sub_steps)
+            self.kin = S.Kinematics(model, task.action_repeat * task.n_sub_steps)
             self.geoms = S.geom_meshes(model)
+            centre = self.kin.poses(model.qpos0)[0].mean(0)
         # Look at the tracked body from the front-left, as the DMC cameras roughly do.
-        centre = np.zeros(3) if model is None else self.kin.poses(model.qpos0)[0].mean(0)
-        self.server.initial_camera.look_at = tuple(centre)
-        self.server.initial_camera.position = tuple(centre + np.array([0.6, -2.5, 1.2]))
+        self.server.initial_camera.look_at = np.asarray(centre, np.float64)
+        self.server.initial_camera.position = np.asarray(centre + np.array([0.6, -2.5, 1.2]), np.float64)
 
     def rollout(self, name: str) -> dict | str:
         """The episode's rollout (read once, again when its file changes), or why it cannot be read."""
@@ -179,18 +187,19 @@ class Viewer:
         cached = self._rollouts.get(name)
         if cached and cached[0] == mtime:
             return cached[1]
+        out: dict | str
         try:
-            ro = read_rollout(path)
+            out = read_rollout(path)
             for key in ("qpos", "obs", "recon"):
-                if key not in ro:
+                if key not in out:
                     raise KeyError(f"no '{key}' array")
         except Exception as err:  # noqa: BLE001 - a half-written or foreign file
             why = str(err).splitlines()[0] if str(err) else type(err).__name__
             if "pickle" in why.lower():  # numpy's text suggests loading it unsafely: never
                 why = "it holds Python objects, which a rollout never does"
-            ro = f"rollout {path} is not a readable rollout file ({why})"
-        self._rollouts[name] = (mtime, ro)
-        return ro
+            out = f"rollout {path} is not a readable rollout file ({why})"
+        self._rollouts[name] = (mtime, out)
+        return out
 
     def path(self, ro, t, actions) -> np.ndarray:
         """A mode's action sequence replayed from step t's state, as points [H + 1, 3]."""

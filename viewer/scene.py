@@ -63,13 +63,14 @@ def geom_meshes(m: mujoco.MjModel) -> list[GeomMesh]:
         if mesh is None:
             continue
         name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+        rgb = np.clip(rgba[:3] * 255, 0, 255)
         out.append(
             GeomMesh(
                 g,
                 name,
                 np.asarray(mesh.vertices, np.float32),
                 np.asarray(mesh.faces, np.int32),
-                tuple(int(c) for c in np.clip(rgba[:3] * 255, 0, 255)),
+                (int(rgb[0]), int(rgb[1]), int(rgb[2])),
                 float(rgba[3]),
             )
         )

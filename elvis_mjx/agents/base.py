@@ -5,7 +5,7 @@ in this package, registered in `agents/__init__.py`). The loop sees only this co
 reads an agent's networks or configs (docs/DESIGN.md, Contracts).
 
     state = agent.init(key)                                         # AgentState
-    state, metrics, posts = agent.update(state, batch, key)         # batch: replay.Batch [B, T]
+    state, metrics, posts = agent.update(state, batch, key)         # batch: replay.Step [B, T]
     a_state = agent.init_act_state(num_envs)                        # has prev_action [N, A]
     action, a_state, info = agent.act(state, a_state, obs, first, key, explore)
 
@@ -17,15 +17,18 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+if TYPE_CHECKING:  # types only: the contract's batch and beliefs
+    from elvis_mjx.replay import Step
+    from elvis_mjx.rssm import Belief
 
-@struct.dataclass
-class AgentState:
+
+class AgentState(struct.PyTreeNode):
     """A learner's whole state. params / opt: per-part pytrees (each agent names its parts);
     norms: the agent's running scales (ELVIS: actor_critic.ACNorms, TD-MPC2: returns.NormState)."""
 
@@ -36,30 +39,74 @@ class AgentState:
     skipped: jax.Array  # int32 [] updates skipped for a non-finite loss
 
 
+Metrics = dict[str, jax.Array]  # {name: f32 []}: what an update reports for the log (docs/METRICS.md)
+Images = dict[str, jax.Array]  # {name: uint8 image [S, S, 3] or frames [T, S, S, 3]}: what `report` shows
+
+
+class ActingState(Protocol):
+    """An agent's per-env acting state [N, ...] (a flax struct): what the loop reads of it."""
+
+    prev_action: jax.Array  # f32 [N, A] the action that led to the current observation
+
+    def replace(self, **changes: Any) -> ActingState: ...
+
+
+class InitFn(Protocol):
+    def __call__(self, key: jax.Array, /) -> AgentState:
+        """Fresh parameters, optimiser states and norms from a PRNG key [2]."""
+        ...
+
+
+class UpdateFn(Protocol):
+    def __call__(self, state: AgentState, batch: Step, key: jax.Array, /) -> tuple[AgentState, Metrics, Belief | None]:
+        """One update on a replay batch [B, T] (B = batch_size, T = seq_len): the new state, its
+        metrics, and the posteriors Belief [T, B] to store in the replay when `latent`, else None."""
+        ...
+
+
+class InitActStateFn(Protocol):
+    def __call__(self, num_envs: int, /) -> ActingState:
+        """The acting state of `num_envs` envs before their first step."""
+        ...
+
+
+class ActFn(Protocol):
+    def __call__(
+        self, state: AgentState, act_state: Any, obs: jax.Array, first: jax.Array, key: jax.Array, explore: bool, /
+    ) -> tuple[jax.Array, ActingState, dict[str, jax.Array]]:
+        """Actions f32 [N, A] in [-1, 1] for obs uint8 [N, S, S, 3] (first bool [N]: a new episode
+        starts), the next acting state, and info: the planner's PlanResult fields per env [N, ...]
+        when `plans`, else {}. `explore` while training (sampling and exploration noise as the
+        agent's config sets them), not in evaluation."""
+        ...
+
+
+class ReportFn(Protocol):
+    def __call__(self, state: AgentState, act_state: Any, info: dict[str, jax.Array], key: jax.Array, /) -> Images:
+        """What the agent can show of env 0 after an act (info: that act's info): ELVIS's
+        reconstruction and imagination, nothing for an agent without a decoder."""
+        ...
+
+
+class NoteEvalFn(Protocol):
+    def __call__(self, state: AgentState, mean_return: jax.Array, /) -> AgentState:
+        """What an agent learns from an evaluation's mean return f32 []."""
+        ...
+
+
 @dataclasses.dataclass(frozen=True)
 class Agent:
-    """What the loop calls. Shapes: N envs, A action size, H horizon, obs uint8 [N, 64, 64, 3].
+    """What the loop calls (each function's Protocol above says its arguments and shapes): N envs,
+    A action size, S the image size of the run's task."""
 
-    init(key) -> AgentState
-    update(state, batch, key) -> (state, metrics {name: f32 []}, posteriors Belief [T, B] or None)
-    pretrain(state, batch, key) -> the same, for the seed-data pretraining
-    init_act_state(n) -> per-env acting state pytree [n, ...] with `prev_action` [n, A]
-    act(state, act_state, obs, first [N], key, explore: bool) -> (action [N, A], act_state,
-        info: the planner's PlanResult fields per env when `plans`, else {}); `explore` while training
-        (sampling and exploration noise as the agent's config sets them), not in evaluation
-    recon(state, act_state) -> uint8 [64, 64, 3]: env 0's reconstruction (zeros without a decoder)
-    imagine(state, act_state, actions [H, A], key) -> uint8 [H, 64, 64, 3] of env 0, or None
-    note_eval(state, mean_return) -> state: what an agent learns from an evaluation's mean return
-    """
-
-    init: Callable
-    update: Callable
-    pretrain: Callable
-    init_act_state: Callable
-    act: Callable
-    recon: Callable
-    imagine: Callable
-    note_eval: Callable
+    init: InitFn
+    update: UpdateFn
+    pretrain: UpdateFn  # the seed-data pretraining update (ELVIS, DreamerV3: the world model alone)
+    init_act_state: InitActStateFn
+    act: ActFn
+    recon: Callable[[AgentState, Any], jax.Array]  # env 0's reconstruction uint8 [S, S, 3]
+    imagine: Callable[[AgentState, Any, jax.Array, jax.Array], jax.Array | None]  # [H, S, S, 3] or None
+    note_eval: NoteEvalFn
     batch_size: int  # sequences per update
     seq_len: int  # steps per sequence
     latent: tuple[int, int] | None  # (deter, stoch) of the belief each replay row stores, or None

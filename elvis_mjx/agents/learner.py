@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import jax
 import jax.numpy as jnp
 import optax
+from flax import struct
 
 from elvis_mjx import actor_critic as AC
 from elvis_mjx import planner as P
@@ -27,6 +28,7 @@ from elvis_mjx import returns as R
 from elvis_mjx.agents import policy
 from elvis_mjx.agents.base import Agent, AgentState, guarded_step, to_uint8, tree_finite
 from elvis_mjx.optim import make_optimizer
+from elvis_mjx.replay import Step
 from elvis_mjx.rssm import (
     Belief,
     WorldModel,
@@ -50,14 +52,29 @@ class Learner:
     pretrain: Callable  # the same for the world model alone (seed pretraining)
 
 
-def make_learner(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig) -> Learner:
-    nets = AC.make_nets(wm_cfg, ac_cfg)
+class Grads(struct.PyTreeNode):
+    """One update's losses and gradients by part ("wm", and "actor", "critic" when the actor-critic
+    trains), its metrics, the norms it moved, and the batch's posteriors Belief [T, B]."""
+
+    loss: dict[str, jax.Array]
+    grads: dict
+    metrics: dict[str, jax.Array]
+    norms: AC.ACNorms
+    posts: Belief
+
+
+def make_optims(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig) -> dict:
+    """One optax optimiser per trained part: the world model, the actor, the critics."""
     ac_opt = lambda eps: make_optimizer(ac_cfg.optimizer, ac_cfg.lr, eps, ac_cfg.clip, ac_cfg.warmup)  # noqa: E731
-    optims = {
+    return {
         "wm": make_optimizer(wm_cfg.optimizer, wm_cfg.lr, wm_cfg.eps, wm_cfg.clip, wm_cfg.warmup),
         "actor": ac_opt(ac_cfg.actor_eps),
         "critic": ac_opt(ac_cfg.eps),
     }
+
+
+def make_init(nets: AC.Nets, optims: dict, wm_cfg: WorldModelConfig) -> Callable:
+    """init(key) -> AgentState: fresh parameters, the slow critics a copy of the critics."""
 
     def init(key) -> AgentState:
         k_wm, k_a, k_c = jax.random.split(key, 3)
@@ -74,86 +91,108 @@ def make_learner(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig) -> Lear
         opt = {k: optims[k].init(params[k]) for k in optims}
         return AgentState(params, opt, AC.ACNorms.create(), jnp.int32(0), jnp.int32(0))
 
-    def critic_loss(critic_params, slow_params, aux, posts: Belief, batch, key):
-        """On the imagined returns, plus (`repval` > 0) on the replayed window's own returns."""
-        k_i, k_r = jax.random.split(key)
-        loss, metrics = AC.critic_loss(nets, critic_params, slow_params, aux["feats"], aux["ret"], aux["weight"], k_i)
-        if ac_cfg.repval > 0:
-            t, b = posts.deter.shape[:2]
-            boot = aux["ret"][0].reshape(t, b)  # imagination started from every posterior, T-major
-            r_loss, r_metrics = AC.replay_critic_loss(
-                nets, critic_params, slow_params, features(posts), batch.reward, batch.cont, batch.is_first, boot, k_r
-            )
-            loss = loss + ac_cfg.repval * r_loss
-            metrics = {**metrics, **r_metrics}
-        return loss, metrics
+    return init
 
-    def step(state: AgentState, batch: dict, key, train_ac: bool):
-        k_wm, k_ac, k_c = jax.random.split(key, 3)
-        params = state.params
 
-        with jax.named_scope("world_model"):
-            (wm_loss, (wm_metrics, posts)), wm_grads = jax.value_and_grad(
-                lambda p: world_model_loss(nets.wm, p, batch, k_wm), has_aux=True
-            )(params["wm"])
-        # Imagination starts from every posterior state of the batch (flattened to N = T * B).
-        start = jax.tree.map(lambda x: jax.lax.stop_gradient(x.reshape((-1,) + x.shape[2:])), posts)
-        start = Belief(start.deter, start.stoch, start.logits)
-        # The λ gate's running scales follow the critics on these real states (reference order:
-        # before the imagined returns that they normalise).
-        lam = R.update_lambda_scales(
-            state.norms.lam,
-            AC.critic_values(nets, params["critic"], features(start)),
-            ac_cfg.ucb_beta,
-            ac_cfg.norm_rate,
+def critic_loss(nets: AC.Nets, critic_params, slow_params, aux: AC.ActorLossAux, posts: Belief, batch: Step, key):
+    """On the imagined returns, plus (`repval` > 0) on the replayed window's own returns."""
+    ac_cfg = nets.ac_cfg
+    k_i, k_r = jax.random.split(key)
+    loss, metrics = AC.critic_loss(nets, critic_params, slow_params, aux.feats, aux.ret, aux.weight, k_i)
+    if ac_cfg.repval > 0:
+        t, b = posts.deter.shape[:2]
+        boot = aux.ret[0].reshape(t, b)  # imagination started from every posterior, T-major
+        r_loss, r_metrics = AC.replay_critic_loss(
+            nets, critic_params, slow_params, features(posts), batch.reward, batch.cont, batch.is_first, boot, k_r
         )
-        norms = state.norms.replace(lam=lam)
-        grads = {"wm": wm_grads}
-        loss = wm_loss
-        metrics = dict(wm_metrics)
-        if train_ac:
-            with jax.named_scope("actor"):
-                (a_loss, aux), a_grads = jax.value_and_grad(
-                    lambda ap: AC.actor_loss(nets, ap, params, start, norms, k_ac), has_aux=True
-                )(params["actor"])
-            with jax.named_scope("critics"):
-                (c_loss, c_metrics), c_grads = jax.value_and_grad(
-                    lambda cp: critic_loss(cp, params["slow_critic"], aux, posts, batch, k_c), has_aux=True
-                )(params["critic"])
-            grads.update(actor=a_grads, critic=c_grads)
-            loss = loss + a_loss + c_loss
-            norms = norms.replace(ret=aux["ret_scale"])
-            metrics.update(aux["metrics"], **c_metrics)
-        new_params, new_opt = dict(params), dict(state.opt)
-        for k in grads:
-            with jax.named_scope(f"optimizer_{k}"):
-                upd, new_opt[k] = optims[k].update(grads[k], state.opt[k], params[k])
-                new_params[k] = optax.apply_updates(params[k], upd)
-        if train_ac:
-            rate = ac_cfg.slow_critic_rate
-            new_params["slow_critic"] = jax.tree.map(
-                lambda s, c: (1 - rate) * s + rate * c, params["slow_critic"], new_params["critic"]
-            )
-        new_state, finite = guarded_step(state, grads, loss, new_params, new_opt, norms)
-        metrics["train/update_skipped"] = (~finite).astype(jnp.float32)
-        # Which part went non-finite (any of them skips the whole update).
-        part_loss = {"wm": wm_loss, **({"actor": a_loss, "critic": c_loss} if train_ac else {})}
-        for part in ("wm", "actor", "critic"):
-            bad = ~(tree_finite(grads[part]) & jnp.isfinite(part_loss[part])) if part in grads else jnp.bool_(False)
-            metrics[f"train/nonfinite_{part}"] = bad.astype(jnp.float32)
-        metrics["train/grad_norm_wm"] = optax.tree.norm(wm_grads)
-        metrics["train/lambda_scale"] = jnp.where(lam.ucb_on, lam.ucb.value, lam.spread.value)
-        return new_state, metrics, jax.lax.stop_gradient(posts)
+        loss = loss + ac_cfg.repval * r_loss
+        metrics = {**metrics, **r_metrics}
+    return loss, metrics
 
-    def update(state: AgentState, batch: dict, key):
+
+def compute_grads(nets: AC.Nets, state: AgentState, batch: Step, key, train_ac: bool) -> Grads:
+    """The world model's loss and gradient on the batch, then (train_ac) the actor's and the critics'
+    on imagination from every posterior state of it."""
+    ac_cfg = nets.ac_cfg
+    k_wm, k_ac, k_c = jax.random.split(key, 3)
+    params = state.params
+    with jax.named_scope("world_model"):
+        (wm_loss, (wm_metrics, posts)), wm_grads = jax.value_and_grad(
+            lambda p: world_model_loss(nets.wm, p, batch, k_wm), has_aux=True
+        )(params["wm"])
+    # Imagination starts from every posterior state of the batch (flattened to N = T * B).
+    start = jax.tree.map(lambda x: jax.lax.stop_gradient(x.reshape((-1,) + x.shape[2:])), posts)
+    start = Belief(start.deter, start.stoch, start.logits)
+    # The λ gate's running scales follow the critics on these real states (reference order:
+    # before the imagined returns that they normalise).
+    lam = R.update_lambda_scales(
+        state.norms.lam, AC.critic_values(nets, params["critic"], features(start)), ac_cfg.ucb_beta, ac_cfg.norm_rate
+    )
+    out = Grads({"wm": wm_loss}, {"wm": wm_grads}, dict(wm_metrics), state.norms.replace(lam=lam), posts)
+    if not train_ac:
+        return out
+    with jax.named_scope("actor"):
+        (a_loss, aux), a_grads = jax.value_and_grad(
+            lambda ap: AC.actor_loss(nets, ap, params, start, out.norms, k_ac), has_aux=True
+        )(params["actor"])
+    with jax.named_scope("critics"):
+        (c_loss, c_metrics), c_grads = jax.value_and_grad(
+            lambda cp: critic_loss(nets, cp, params["slow_critic"], aux, posts, batch, k_c), has_aux=True
+        )(params["critic"])
+    return out.replace(
+        loss={**out.loss, "actor": a_loss, "critic": c_loss},
+        grads={**out.grads, "actor": a_grads, "critic": c_grads},
+        metrics={**out.metrics, **aux.metrics, **c_metrics},
+        norms=out.norms.replace(ret=aux.ret_scale),
+    )
+
+
+def apply_grads(nets: AC.Nets, optims: dict, state: AgentState, g: Grads) -> tuple[AgentState, dict]:
+    """Each part's optimiser step, the slow critics' EMA (when the critics trained), the whole update
+    kept only if every loss and gradient is finite. Returns (state, metrics incl. the health ones)."""
+    params = state.params
+    new_params, new_opt = dict(params), dict(state.opt)
+    for k in g.grads:
+        with jax.named_scope(f"optimizer_{k}"):
+            upd, new_opt[k] = optims[k].update(g.grads[k], state.opt[k], params[k])
+            new_params[k] = optax.apply_updates(params[k], upd)
+    if "critic" in g.grads:
+        rate = nets.ac_cfg.slow_critic_rate
+        new_params["slow_critic"] = jax.tree.map(
+            lambda s, c: (1 - rate) * s + rate * c, params["slow_critic"], new_params["critic"]
+        )
+    loss = g.loss["wm"] + g.loss["actor"] + g.loss["critic"] if "critic" in g.loss else g.loss["wm"]
+    new_state, finite = guarded_step(state, g.grads, loss, new_params, new_opt, g.norms)
+    metrics = dict(g.metrics)
+    metrics["train/update_skipped"] = (~finite).astype(jnp.float32)
+    # Which part went non-finite (any of them skips the whole update).
+    for part in ("wm", "actor", "critic"):
+        bad = ~(tree_finite(g.grads[part]) & jnp.isfinite(g.loss[part])) if part in g.grads else jnp.bool_(False)
+        metrics[f"train/nonfinite_{part}"] = bad.astype(jnp.float32)
+    metrics["train/grad_norm_wm"] = optax.tree.norm(g.grads["wm"])
+    lam = g.norms.lam
+    metrics["train/lambda_scale"] = jnp.where(lam.ucb_on, lam.ucb.value, lam.spread.value)
+    return new_state, metrics
+
+
+def make_learner(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig) -> Learner:
+    nets = AC.make_nets(wm_cfg, ac_cfg)
+    optims = make_optims(wm_cfg, ac_cfg)
+
+    def step(state: AgentState, batch: Step, key, train_ac: bool):
+        g = compute_grads(nets, state, batch, key, train_ac)
+        new_state, metrics = apply_grads(nets, optims, state, g)
+        return new_state, metrics, jax.lax.stop_gradient(g.posts)
+
+    def update(state: AgentState, batch: Step, key):
         """World model, actor and critics: (state, metrics, posteriors Belief [T, B])."""
         return step(state, batch, key, True)
 
-    def pretrain(state: AgentState, batch: dict, key):
+    def pretrain(state: AgentState, batch: Step, key):
         """The world model alone (the reference's seed pretraining): (state, metrics, posteriors)."""
         return step(state, batch, key, False)
 
-    return Learner(nets, optims, init, update, pretrain)
+    return Learner(nets, optims, make_init(nets, optims, wm_cfg), update, pretrain)
 
 
 def configs(cfg: Config, action_size: int, episode_length: int, image_size: int | None = None):

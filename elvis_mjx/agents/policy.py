@@ -20,8 +20,7 @@ from elvis_mjx import planner as P
 from elvis_mjx.rssm import Belief, WorldModel, features, imagine_actions, initial_belief, where_rows
 
 
-@struct.dataclass
-class ActState:
+class ActState(struct.PyTreeNode):
     """Per-env acting state [B, ...]: belief, the action that led to the current obs, planner."""
 
     belief: Belief
@@ -53,7 +52,8 @@ def make_world_model_score(
         n, h = actions.shape[:2]
         start = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), belief)
         traj = imagine_actions(nets.wm, params["wm"], start, jnp.swapaxes(actions, 0, 1), key, mode=True)
-        ret, _, _, _, norm = AC.imagined_return(nets, params, features(traj), norms.lam)
+        imag = AC.imagined_return(nets, params, features(traj), norms.lam)
+        ret, norm = imag.ret, imag.norm
         if bonus:
             ret = ret.at[0].add(bonus * jnp.sum((depth ** jnp.arange(h))[:, None] * norm[:h], 0))
         return ret[0]
@@ -83,6 +83,32 @@ def actor_prior(nets: AC.Nets, params, belief: Belief, horizon: int, key, num: i
     return mean_seq, samples
 
 
+def plan_one(
+    nets: AC.Nets,
+    plan_cfg: P.PlannerConfig,
+    params,
+    norms: AC.ACNorms,
+    belief: Belief,
+    pstate,
+    key,
+    stochastic: bool,
+    explore_std: float,
+) -> P.PlanResult:
+    """GMM-MPPI for one env from its posterior belief: the actor's prior (its mean sequence and, when
+    `policy_samples_max`, its sampled candidates) scored by the world model's λ-return."""
+    n_pol = plan_cfg.policy_samples_max
+    k_prior, k_score, k_p = jax.random.split(key, 3)
+    prior, pol = actor_prior(nets, params, belief, plan_cfg.horizon, k_prior, n_pol * plan_cfg.modes if n_pol else 0)
+    if pol is not None:
+        # [M * n_pol, H, A] -> [M, K, H, A]; the planner's mask picks each mode's first few.
+        pol = pol.reshape((plan_cfg.modes, n_pol) + pol.shape[1:])
+        pad = jnp.zeros((plan_cfg.modes, plan_cfg.samples - n_pol) + pol.shape[2:])
+        pol = jnp.concatenate([pol, pad], 1)
+    bonus = plan_cfg.uncertainty_bonus if stochastic else 0.0
+    score = make_world_model_score(nets, params, norms, belief, k_score, bonus, plan_cfg.bonus_depth)
+    return P.plan(score, pstate, prior, k_p, plan_cfg, policy_samples=pol, explore_std=explore_std)
+
+
 def act(
     nets: AC.Nets,
     plan_cfg: P.PlannerConfig,
@@ -106,43 +132,23 @@ def act(
     prev_action = jnp.where(keep[:, None], state.prev_action, 0.0)
     embed = nets.wm.apply(params["wm"], obs, method=WorldModel.embed)
     post, _ = nets.wm.apply(params["wm"], belief, prev_action, embed, k_obs, method=WorldModel.obs_step)
-    b = obs.shape[0]
-    keys = jax.random.split(k_plan, b)
-    info = {}
-    if use_planner:
-        pstate = where_rows(keep, state.planner, P.PlannerState.create(plan_cfg, nets.wm_cfg.action_size))
-        n_pol = plan_cfg.policy_samples_max
-
-        def plan_one(belief_i, pstate_i, key_i):
-            k_prior, k_score, k_p = jax.random.split(key_i, 3)
-            prior, pol = actor_prior(
-                nets, params, belief_i, plan_cfg.horizon, k_prior, n_pol * plan_cfg.modes if n_pol else 0
-            )
-            if pol is not None:
-                # [M * n_pol, H, A] -> [M, K, H, A]; the planner's mask picks each mode's first few.
-                pol = pol.reshape((plan_cfg.modes, n_pol) + pol.shape[1:])
-                pad = jnp.zeros((plan_cfg.modes, plan_cfg.samples - n_pol) + pol.shape[2:])
-                pol = jnp.concatenate([pol, pad], 1)
-            bonus = plan_cfg.uncertainty_bonus if stochastic else 0.0
-            score = make_world_model_score(nets, params, norms, belief_i, k_score, bonus, plan_cfg.bonus_depth)
-            return P.plan(score, pstate_i, prior, k_p, plan_cfg, policy_samples=pol, explore_std=explore_std)
-
-        result = jax.vmap(plan_one)(post, pstate, keys)
-        action = result.action
-        new_planner = jax.vmap(P.next_state)(result)
-        info = {
-            "mean": result.mean,
-            "std": result.std,
-            "mode_scores": result.mode_scores,
-            "best_mode": result.best_mode,
-            "top_samples": result.top_samples,
-            "top_scores": result.top_scores,
-        }
-    else:
+    keys = jax.random.split(k_plan, obs.shape[0])
+    if not use_planner:
         mean, std = nets.actor.apply(params["actor"], features(post))
         if stochastic:
             action = jax.vmap(lambda m, s, k: AC.sample_action(m, s, k).action)(mean, std, keys)
         else:
             action = mean
-        new_planner = state.planner
-    return action, ActState(post, action, new_planner), info
+        return action, ActState(post, action, state.planner), {}
+    pstate = where_rows(keep, state.planner, P.PlannerState.create(plan_cfg, nets.wm_cfg.action_size))
+    one = lambda b, ps, k: plan_one(nets, plan_cfg, params, norms, b, ps, k, stochastic, explore_std)  # noqa: E731
+    result = jax.vmap(one)(post, pstate, keys)
+    info = {
+        "mean": result.mean,
+        "std": result.std,
+        "mode_scores": result.mode_scores,
+        "best_mode": result.best_mode,
+        "top_samples": result.top_samples,
+        "top_scores": result.top_scores,
+    }
+    return result.action, ActState(post, result.action, jax.vmap(P.next_state)(result)), info

@@ -40,6 +40,7 @@ from flax import struct
 from elvis_mjx import returns as R
 from elvis_mjx.agents.base import Agent, AgentState, guarded_step
 from elvis_mjx.networks import TwoHot, ensemble
+from elvis_mjx.replay import Step
 
 if TYPE_CHECKING:  # the run's config nests this module's TDMPC2Config
     from elvis_mjx.config import Config
@@ -209,22 +210,32 @@ def stack_frames(obs, is_first, frames: int):
     return jnp.stack(out, 1)
 
 
-def windows(batch, cfg: TDMPC2Config):
-    """A replay batch (replay.Step [B, cfg.seq_len, ...]) ->
-    time-major training window: obs [H+1, B, 64, 64, 3F], action [H, B, A], reward [H, B],
-    cont [H, B], valid [H, B] (0 from the first transition that crosses an episode start)."""
+class Window(struct.PyTreeNode):
+    """TD-MPC2's time-major training window of H transitions: obs [H+1, B, S, S, 3F] (F stacked
+    frames), action [H, B, A], reward [H, B], cont [H, B], valid [H, B] (0 from the first transition
+    that crosses an episode start)."""
+
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    cont: jax.Array
+    valid: jax.Array
+
+
+def windows(batch, cfg: TDMPC2Config) -> Window:
+    """A replay batch (replay.Step [B, cfg.seq_len, ...]) -> its training Window."""
     f = cfg.frames
     obs = stack_frames(batch.obs, batch.is_first, f)  # [B, H+1, ...]
     first = batch.is_first[:, f:]  # transition t lands on frame f - 1 + t + 1
     valid = jnp.cumprod(1.0 - first.astype(jnp.float32), axis=1)
     tm = lambda x: jnp.swapaxes(x, 0, 1)
-    return {
-        "obs": tm(obs),
-        "action": tm(batch.action[:, f:]),
-        "reward": tm(batch.reward[:, f:]),
-        "cont": tm(batch.cont[:, f:]),
-        "valid": tm(valid),
-    }
+    return Window(
+        obs=tm(obs),
+        action=tm(batch.action[:, f:]),
+        reward=tm(batch.reward[:, f:]),
+        cont=tm(batch.cont[:, f:]),
+        valid=tm(valid),
+    )
 
 
 def _two_random_heads(q_logits, two_hot: TwoHot, key):
@@ -233,12 +244,12 @@ def _two_random_heads(q_logits, two_hot: TwoHot, key):
     return two_hot.mean(q_logits[idx])
 
 
-def model_loss(model: Model, params, target_q, batch, key, cfg: TDMPC2Config):
+def model_loss(model: Model, params, target_q, batch: Window, key, cfg: TDMPC2Config):
     """TD-MPC2's world-model + value loss on a window from `windows`. Returns (loss, (metrics, zs))."""
     two_hot = TwoHot(cfg.num_bins, cfg.vmax)
     h = cfg.horizon
     k_aug, k_pi, k_q = jax.random.split(key, 3)
-    obs = batch["obs"]
+    obs = batch.obs
     t1, b = obs.shape[:2]
     flat = obs.reshape((t1 * b,) + obs.shape[2:])
     if cfg.shift_pad:
@@ -249,19 +260,19 @@ def model_loss(model: Model, params, target_q, batch, key, cfg: TDMPC2Config):
     pi_next, _ = model.apply(params, next_z, k_pi, method=Model.pi)
     q_next = model.apply({"params": {**params["params"], "qs": target_q}}, next_z, pi_next, method=Model.q)
     v_next = jnp.min(_two_random_heads(q_next, two_hot, k_q), 0)
-    td = jax.lax.stop_gradient(batch["reward"] + cfg.discount * batch["cont"] * v_next)
+    td = jax.lax.stop_gradient(batch.reward + cfg.discount * batch.cont * v_next)
 
     def roll(z, x):
         a, target = x
         z_next = model.apply(params, z, a, method=Model.next)
         return z_next, (z, jnp.mean((z_next - target) ** 2, -1))
 
-    _, (zs, cons) = jax.lax.scan(roll, z_all[0], (batch["action"], next_z))
-    w = (cfg.rho ** jnp.arange(h))[:, None] * batch["valid"]  # [H, B]
-    r_logits = model.apply(params, zs, batch["action"], method=Model.reward)
-    q_logits = model.apply(params, zs, batch["action"], method=Model.q)
+    _, (zs, cons) = jax.lax.scan(roll, z_all[0], (batch.action, next_z))
+    w = (cfg.rho ** jnp.arange(h))[:, None] * batch.valid  # [H, B]
+    r_logits = model.apply(params, zs, batch.action, method=Model.reward)
+    q_logits = model.apply(params, zs, batch.action, method=Model.q)
     consistency = jnp.sum(w * cons, 0).mean() / h
-    reward_loss = jnp.sum(w * two_hot.loss(r_logits, batch["reward"]), 0).mean() / h
+    reward_loss = jnp.sum(w * two_hot.loss(r_logits, batch.reward), 0).mean() / h
     value_loss = jnp.sum(w[None] * two_hot.loss(q_logits, td[None]), (0, 1)).mean() / (h * cfg.num_q)
     loss = cfg.consistency_coef * consistency + cfg.reward_coef * reward_loss + cfg.value_coef * value_loss
     metrics = {
@@ -290,8 +301,7 @@ def policy_loss(model: Model, policy_params, params, zs, valid, scale: R.NormSta
     return loss, (metrics, scale)
 
 
-@struct.dataclass
-class TDMPC2ActState:
+class TDMPC2ActState(struct.PyTreeNode):
     """Per-env acting state: the frame stack [B, 64, 64, 3F], the previous plan's mean [B, H, A]
     (zeros until the first plan, so the warm start needs no flag), the last action [B, A]."""
 
@@ -387,9 +397,9 @@ def full_params(params: dict) -> dict:
     return {"params": {**params["model"]["params"], "policy": params["policy"]}}
 
 
-def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
-    model = Model(cfg)
-    # Adam with the encoder's learning rate scaled down (TD-MPC2's enc_lr_scale), global-norm clip.
+def make_optims(cfg: TDMPC2Config) -> tuple[optax.GradientTransformation, optax.GradientTransformation]:
+    """(model optimiser, policy optimiser): Adam with the encoder's learning rate scaled down
+    (TD-MPC2's enc_lr_scale) and a global-norm clip; the policy's Adam with eps 1e-5."""
     labels = lambda p: jax.tree_util.tree_map_with_path(
         lambda path, _: "enc" if any(getattr(k, "key", None) == "encoder" for k in path) else "rest", p
     )
@@ -401,22 +411,15 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         ),
     )
     pi_optim = optax.chain(optax.clip_by_global_norm(cfg.grad_clip), optax.adam(cfg.lr, eps=1e-5))
+    return optim, pi_optim
 
-    def init(key) -> AgentState:
-        k_p, k_pi = jax.random.split(key)
-        obs = jnp.zeros((1, 64, 64, 3 * cfg.frames), jnp.uint8)
-        params = model.init(k_p, obs, jnp.zeros((1, cfg.action_size)), k_pi, method=Model.init_all)
-        model_params = {"params": {k: v for k, v in params["params"].items() if k != "policy"}}
-        all_params = {
-            "model": model_params,
-            "policy": params["params"]["policy"],
-            "target_q": jax.tree.map(jnp.copy, params["params"]["qs"]),
-        }
-        opt = {"model": optim.init(model_params), "policy": pi_optim.init(all_params["policy"])}
-        return AgentState(all_params, opt, R.NormState.create(), jnp.int32(0), jnp.int32(0))
 
-    def update(state: AgentState, batch: dict, key) -> tuple[AgentState, dict, None]:
-        """One TD-MPC2 update on a replay batch of sequences (cfg.seq_len long); no latents to store."""
+def make_update(model: Model, optim, pi_optim, cfg: TDMPC2Config) -> Callable:
+    """update(state, batch replay.Step [B, cfg.seq_len], key) -> (state, metrics, None): the model
+    (encoder, dynamics, reward, Q heads) on its loss, then the policy on the model's latents, the
+    target Q heads' EMA; no latents to store."""
+
+    def update(state: AgentState, batch: Step, key) -> tuple[AgentState, dict, None]:
         k_m, k_p = jax.random.split(key)
         w = windows(batch, cfg)
         params = state.params
@@ -426,7 +429,7 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
 
         (loss, (metrics, zs)), grads = jax.value_and_grad(m_loss, has_aux=True)(params["model"])
         (p_loss, (p_metrics, scale)), p_grads = jax.value_and_grad(
-            lambda pp: policy_loss(model, pp, full_params(params), zs, w["valid"], state.norms, k_p, cfg), has_aux=True
+            lambda pp: policy_loss(model, pp, full_params(params), zs, w.valid, state.norms, k_p, cfg), has_aux=True
         )(params["policy"])
         upd, new_m_opt = optim.update(grads, state.opt["model"], params["model"])
         new_model = optax.apply_updates(params["model"], upd)
@@ -441,6 +444,26 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         metrics = {**metrics, **p_metrics, "train/update_skipped": (~finite).astype(jnp.float32)}
         metrics["train/grad_norm_wm"] = optax.tree.norm(grads)
         return new_state, metrics, None
+
+    return update
+
+
+def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
+    model = Model(cfg)
+    optim, pi_optim = make_optims(cfg)
+
+    def init(key) -> AgentState:
+        k_p, k_pi = jax.random.split(key)
+        obs = jnp.zeros((1, 64, 64, 3 * cfg.frames), jnp.uint8)
+        params = model.init(k_p, obs, jnp.zeros((1, cfg.action_size)), k_pi, method=Model.init_all)
+        model_params = {"params": {k: v for k, v in params["params"].items() if k != "policy"}}
+        all_params = {
+            "model": model_params,
+            "policy": params["params"]["policy"],
+            "target_q": jax.tree.map(jnp.copy, params["params"]["qs"]),
+        }
+        opt = {"model": optim.init(model_params), "policy": pi_optim.init(all_params["policy"])}
+        return AgentState(all_params, opt, R.NormState.create(), jnp.int32(0), jnp.int32(0))
 
     def init_act_state(num_envs: int) -> TDMPC2ActState:
         return TDMPC2ActState(
@@ -463,6 +486,7 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
         )
         return action, TDMPC2ActState(frames, mean, action), info
 
+    update = make_update(model, optim, pi_optim, cfg)
     # TD-MPC2 pretrains on its seed data with ordinary updates.
     return TDMPC2Agent(cfg, model, optim, pi_optim, init, update, update, init_act_state, act)
 
