@@ -382,7 +382,8 @@ class Evaluations:
         outputs.plot_curves(logdir, f"{cfg.task} ({cfg.agent})")
         if cfg.video:
             (logdir / "videos").mkdir(exist_ok=True)
-            outputs.write_video(logdir / "videos" / f"eval_{step:09d}.mp4", recs.obs[0], recs.recon[0])
+            recon = None if recs.recon is None else recs.recon[0]
+            outputs.write_video(logdir / "videos" / f"eval_{step:09d}.mp4", recs.obs[0], recon)
         if cfg.rollouts:
             for i in range(cfg.seeds):
                 folder = rollout.folder(logdir, i, cfg.seeds)

@@ -27,8 +27,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench.common import restore_run  # noqa: E402
-from elvis_mjx import replay as RB  # noqa: E402
-from elvis_mjx.agents import tdmpc2 as TD  # noqa: E402
+from elvis_mjx import replay as buffer  # noqa: E402
+from elvis_mjx.agents import tdmpc2 as td  # noqa: E402
 from elvis_mjx.config import Config  # noqa: E402
 from elvis_mjx.networks import TwoHot  # noqa: E402
 
@@ -45,21 +45,21 @@ def main():
         sys.exit(f"error: {a.run_dir} saved no replay buffer (--checkpoint-replay false)")
     _, tr, step, carry = restore_run(a.run_dir)  # (the config checks above run before the build)
     tcfg, model = tr.agent.parts.cfg, tr.agent.parts.model
-    params = TD.full_params(carry.agent.params)
+    params = td.full_params(carry.agent.params)
     two_hot = TwoHot(tcfg.num_bins, tcfg.vmax)
 
     @jax.jit
     def stats(replay, params, key):  # arguments, not closed over: the replay is hundreds of MiB
-        batch = RB.sample(replay, key, tr.agent.batch_size, tr.agent.seq_len)
-        w = TD.windows(batch, tcfg)
-        z = model.apply(params, w.obs, method=TD.Model.encode)  # [H+1, B, latent]
-        pred = model.apply(params, z[:-1], w.action, method=TD.Model.next)  # one step from each real z
+        batch = buffer.sample(replay, key, tr.agent.batch_size, tr.agent.seq_len)
+        w = td.windows(batch, tcfg)
+        z = model.apply(params, w.obs, method=td.Model.encode)  # [H+1, B, latent]
+        pred = model.apply(params, z[:-1], w.action, method=td.Model.next)  # one step from each real z
         valid = w.valid[0]  # the first transition of each window
         flat = z.reshape(-1, z.shape[-1])
         spread = jnp.mean(jnp.var(flat, 0))
         cons = jnp.sum(valid * jnp.mean((pred[0] - z[1]) ** 2, -1)) / jnp.maximum(valid.sum(), 1)
         groups = flat.reshape(flat.shape[0], -1, tcfg.simnorm_dim)
-        r_hat = two_hot.mean(model.apply(params, z[:-1], w.action, method=TD.Model.reward))
+        r_hat = two_hot.mean(model.apply(params, z[:-1], w.action, method=td.Model.reward))
         r = w.reward
         r2 = 1 - jnp.mean((r_hat - r) ** 2) / jnp.maximum(jnp.var(r), 1e-12)
         return spread, cons, jnp.mean(jnp.max(groups, -1)), r2, jnp.var(r)

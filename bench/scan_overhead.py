@@ -18,7 +18,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from bench.common import device_line  # noqa: E402
-from elvis_mjx import replay as RB  # noqa: E402
+from elvis_mjx import replay as buffer  # noqa: E402
 from elvis_mjx.agents.learner import configs, make_learner  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 
@@ -33,7 +33,7 @@ def main():
     wm_cfg, ac_cfg, _ = configs(cfg, 1, 500)
     agent = make_learner(wm_cfg, ac_cfg)
     state = agent.init(jax.random.PRNGKey(0))
-    batch = RB.Step(
+    batch = buffer.Step(
         obs=jnp.zeros((b, t, 64, 64, 3), jnp.uint8),
         action=jnp.zeros((b, t, 1)),
         reward=jnp.zeros((b, t)),

@@ -28,7 +28,7 @@ from scipy.stats import spearmanr  # noqa: E402
 
 import tasks.toy_reach as toy  # noqa: E402
 from elvis_mjx import agents  # noqa: E402
-from elvis_mjx import replay as RB  # noqa: E402
+from elvis_mjx import replay as buffer  # noqa: E402
 from elvis_mjx.agents.policy import make_world_model_score  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.loop import make_task  # noqa: E402
@@ -61,7 +61,7 @@ def main():
     def collect(key):
         def body(c, k):
             s, prev = c
-            row = RB.Step(s.obs, jnp.where(s.first[:, None], 0.0, prev), s.reward, s.discount, s.first)
+            row = buffer.Step(s.obs, jnp.where(s.first[:, None], 0.0, prev), s.reward, s.discount, s.first)
             act = jax.random.uniform(k, (n_env, task.action_size), minval=-1, maxval=1)
             return (env.step(s, act), act), row
 

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from elvis_mjx import replay as RB
+from elvis_mjx import replay as buffer
 from elvis_mjx.agents.base import Agent, AgentState
 from elvis_mjx.config import Config
 from elvis_mjx.updates import Updates
@@ -25,7 +25,7 @@ class TrainCarry(struct.PyTreeNode):
 
     env: EnvState  # [B]
     act: Any  # [B] the agent's acting state (agent.init_act_state)
-    replay: RB.Replay
+    replay: buffer.Replay
     agent: AgentState
     key: jax.Array
     env_steps: jax.Array  # int32 [] agent steps summed over envs
@@ -52,7 +52,7 @@ class SeedStep(struct.PyTreeNode):
 
     env: EnvState
     act: Any
-    replay: RB.Replay
+    replay: buffer.Replay
     agent: AgentState
     key: jax.Array
 
@@ -78,8 +78,8 @@ def make_add_row(agent: Agent) -> Callable:
     """add_row(env_state, act_state, replay) -> replay with the loop step's row for every env."""
     stored = agent.latent is not None  # the replay keeps the belief before each obs
 
-    def add_row(e: EnvState, act, replay: RB.Replay) -> RB.Replay:
-        row = RB.Step(
+    def add_row(e: EnvState, act, replay: buffer.Replay) -> buffer.Replay:
+        row = buffer.Step(
             obs=e.obs,
             action=jnp.where(e.first[:, None], 0.0, act.prev_action),
             reward=e.reward,
@@ -88,7 +88,7 @@ def make_add_row(agent: Agent) -> Callable:
             belief_deter=act.belief.deter if stored else None,
             belief_stoch=jnp.argmax(act.belief.stoch, -1) if stored else None,
         )
-        return RB.add(replay, row)
+        return buffer.add(replay, row)
 
     return add_row
 
@@ -171,8 +171,8 @@ def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, hos
         make_summarize(updates),
     )
 
-    def schedule(carry: TrainCarry, replay: RB.Replay) -> Schedule:
-        size = per_seed(RB.size)(replay)
+    def schedule(carry: TrainCarry, replay: buffer.Replay) -> Schedule:
+        size = per_seed(buffer.size)(replay)
         size = size[0] if cfg.seeds > 1 else size  # the same for every seed
         seed_phase = carry.env_steps < cfg.train.seed_steps
         pretrain_now = (~seed_phase) & (~carry.pretrained) & (size >= seq_len)

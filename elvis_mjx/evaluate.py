@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     rollout.write(out / "rollouts" / f"eval_{step:09d}.npz", cfg.task, step, recs, returns)
     if args.video:
         (out / "videos").mkdir(exist_ok=True)
-        outputs.write_video(out / "videos" / f"eval_{step:09d}.mp4", recs.obs, recs.recon)
+        outputs.write_video(out / "videos" / f"eval_{step:09d}.mp4", recs.obs, recs.recon)  # recon None: obs alone
     result = {
         "run": str(args.run_dir),
         "task": cfg.task,

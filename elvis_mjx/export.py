@@ -4,13 +4,14 @@
     python -m elvis_mjx.runner OUT.policy FRAMES.npz ACTIONS.npz     # needs jax and numpy only
 
 The file is a zip of three members:
-  step.jaxexport   `jax.export` of step(leaves, obs, first, key) -> (action, leaves, recon) for one
+  step.jaxexport   `jax.export` of step(leaves, obs, first, key) -> (action, leaves, images) for one
                    env: the acting state as a flat list of arrays, obs uint8 [H, W, 3], first bool [],
-                   key a PRNG key [2]; action float32 [A], recon uint8 [H, W, 3] (the world model's
-                   reconstruction of its belief; zeros for an agent without a decoder). The
-                   parameters are constants inside it, so nothing else is needed to act.
+                   key a PRNG key [2]; action float32 [A], images {"recon": uint8 [H, W, 3]} (the
+                   world model's reconstruction of its belief), or {} for an agent that reports none
+                   (TD-MPC2). The parameters are constants inside it, so nothing else is needed to act.
   init_state.npz   the acting state of a fresh episode, leaf_0 .. leaf_N in the flat order.
-  meta.json        task, agent, checkpoint step, observation shape, action size, platforms.
+  meta.json        format, task, agent, checkpoint step, observation shape, action size, the
+                   images' names, platforms.
 Acting is the run's eval mode: no exploration noise, the planner's (or actor's) deterministic choice
 of its sampled candidates. The function is serialised for the platform it was exported on and the
 CPU (`--platforms`), so a policy exported on a GPU also runs on a robot's CPU.
@@ -26,7 +27,7 @@ import sys
 import zipfile
 
 EXIT_BAD_INPUT = 2
-FORMAT = "elvis-policy-1"
+FORMAT = "elvis-policy-2"  # 1: step returned a recon array (zeros without a decoder), not images
 
 
 def export_policy(trainer, agent_state, meta: dict, platforms: tuple[str, ...] = ()) -> bytes:
@@ -41,8 +42,9 @@ def export_policy(trainer, agent_state, meta: dict, platforms: tuple[str, ...] =
 
     def step(leaves, obs, first, key):
         a_state = jax.tree.unflatten(treedef, leaves)
-        action, a_new, _ = agent.act(agent_state, a_state, obs[None], first[None], key, False)
-        return action[0], jax.tree.leaves(a_new), agent.recon(agent_state, a_new)
+        action, a_new, info = agent.act(agent_state, a_state, obs[None], first[None], key, False)
+        images = agent.report(agent_state, a_new, info, key)
+        return action[0], jax.tree.leaves(a_new), {k: v for k, v in images.items() if k == "recon"}
 
     specs = (
         [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves0],
@@ -65,6 +67,7 @@ def export_policy(trainer, agent_state, meta: dict, platforms: tuple[str, ...] =
             "observation_shape": list(task.observation_shape),
             "action_size": int(task.action_size),
             "state_leaves": len(leaves0),
+            "images": sorted(jax.eval_shape(step, *specs)[2]),
             "platforms": list(targets),
         }
         z.writestr("meta.json", json.dumps(full, indent=2))

@@ -28,7 +28,7 @@ from jax.sharding import Mesh
 
 import tasks
 from elvis_mjx import agents
-from elvis_mjx import replay as RB
+from elvis_mjx import replay as buffer
 from elvis_mjx.agents.base import Agent
 from elvis_mjx.chunk import TrainCarry, make_chunk, make_run_chunk, seed_axis
 from elvis_mjx.config import Config
@@ -112,8 +112,8 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
     placement = cfg.train.update_placement
     host_updates = placement == "host" or (placement == "auto" and devices[0].platform == "cpu")
     layout = (cfg.num_envs, task.observation_shape, task.action_size, agent.latent)  # of the replay
-    new_replay = lambda capacity: RB.create(capacity, *layout)
-    nbytes = RB.check_fits(cfg.train.replay_capacity, *layout, seeds=cfg.seeds)
+    new_replay = lambda capacity: buffer.create(capacity, *layout)
+    nbytes = buffer.check_fits(cfg.train.replay_capacity, *layout, seeds=cfg.seeds)
     updates = make_updates(cfg.train, agent, jax.eval_shape(lambda: new_replay(cfg.num_envs * (seq_len + 1))))
 
     per_seed = seed_axis(cfg.seeds)

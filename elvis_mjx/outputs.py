@@ -121,11 +121,12 @@ def plot_curves(logdir: pathlib.Path, title: str = "") -> pathlib.Path:
     return out
 
 
-def write_video(path: pathlib.Path, obs: np.ndarray, recon: np.ndarray, fps: int = 25, scale: int = 4) -> None:
-    """obs, recon uint8 [T, H, W, 3] -> mp4 of the two side by side, upscaled."""
+def write_video(path: pathlib.Path, obs: np.ndarray, recon: np.ndarray | None, fps: int = 25, scale: int = 4) -> None:
+    """obs, recon uint8 [T, H, W, 3] -> mp4 of the two side by side, upscaled; the observations
+    alone when the agent reports no reconstruction (recon None)."""
     import cv2
 
-    frames = np.concatenate([obs, recon], axis=2)
+    frames = obs if recon is None else np.concatenate([obs, recon], axis=2)
     t, h, w, _ = frames.shape
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, (w * scale, h * scale))
     if not writer.isOpened():

@@ -26,6 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from elvis_mjx.shapes import expect
+
 
 @dataclasses.dataclass(frozen=True)
 class PlannerConfig:
@@ -225,6 +227,10 @@ def plan(
     """
     m, k, h = cfg.modes, cfg.samples, cfg.horizon
     a_dim = prior_actions.shape[-1]
+    expect("prior_actions", prior_actions, (h, a_dim))
+    expect("state.mean", state.mean, (m, h, a_dim))
+    if policy_samples is not None:
+        expect("policy_samples", policy_samples, (m, k, h, a_dim))
     k_init, k_loop, k_sel, k_noise = jax.random.split(key, 4)
     mean = initial_means(state, prior_actions, k_init, cfg)
     init = Iterate(mean, jnp.full((m, h, a_dim), cfg.max_std), jnp.zeros((m, k, h, a_dim)), jnp.zeros((m, k)))

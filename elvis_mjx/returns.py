@@ -16,6 +16,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from elvis_mjx.shapes import expect
+
 
 def lambda_return(rewards, values, lambdas, discount) -> jax.Array:
     """λ-return over the last axis.
@@ -26,6 +28,7 @@ def lambda_return(rewards, values, lambdas, discount) -> jax.Array:
     """
     rewards = jnp.asarray(rewards)
     values = jnp.asarray(values, rewards.dtype)
+    expect("values", values, rewards.shape)  # one value per reward's state
     lambdas = jnp.broadcast_to(jnp.asarray(lambdas, rewards.dtype), rewards.shape)
     gamma = jnp.broadcast_to(jnp.asarray(discount, rewards.dtype), rewards.shape)
     # Scan backwards over time (time moved to the front for lax.scan).

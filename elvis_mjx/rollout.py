@@ -20,30 +20,35 @@ from flax import struct
 class Rollout(struct.PyTreeNode):
     """One episode of env 0, step-major [T, ...].
 
-    obs, recon: uint8 [T, 64, 64, 3] the observation and the agent's reconstruction of it
+    obs: uint8 [T, S, S, 3] the observation
     reward [T], action [T, A]: the reward on arriving at obs, the action taken from it
     task: the task's own per-step arrays (`Task.rollout_extras`: qpos [T, nq], qvel [T, nv];
           sand_spray adds height [T, G, G])
     plan: the planner's outputs per step when the agent plans (ELVIS: mean [T, M, H, A],
           std, mode_scores [T, M], best_mode [T], top_samples [T, K, H, A], top_scores [T, K]), else {}
-    imagined: uint8 [T, H, 64, 64, 3] the world model's imagination along the chosen mode, or None
+    images: what the agent reports of each step (`Agent.report`): ELVIS "recon" uint8 [T, S, S, 3] (its
+          reconstruction of obs) and, when planning, "imagined" [T, H, S, S, 3]; {} for TD-MPC2
     """
 
     obs: jax.Array
-    recon: jax.Array
     reward: jax.Array
     action: jax.Array
     task: dict
     plan: dict
-    imagined: jax.Array | None = None
+    images: dict
+
+    @property
+    def recon(self):
+        """The agent's reconstructions [T, S, S, 3], or None if it reports none."""
+        return self.images.get("recon")
 
     def arrays(self) -> dict:
-        """The file's arrays: the fixed fields, then the task's and the planner's at top level."""
-        out = {"obs": self.obs, "recon": self.recon, "reward": self.reward, "action": self.action}
+        """The file's arrays: the fixed fields, then the task's, the planner's and the agent's images
+        at top level."""
+        out = {"obs": self.obs, "reward": self.reward, "action": self.action}
         out.update(self.task)
         out.update(self.plan)
-        if self.imagined is not None:
-            out["imagined"] = self.imagined
+        out.update(self.images)
         return out
 
 
@@ -59,17 +64,13 @@ def make_evaluate(agent, eval_env, task, episode_length: int, num_episodes: int)
             e, a_state = c
             k_act, k_img = jax.random.split(k)
             action, a_new, info = agent.act(agent_state, a_state, e.obs, e.first, k_act, False)
-            imagined = None
-            if agent.plans:
-                imagined = agent.imagine(agent_state, a_new, info["mean"][0, info["best_mode"][0]], k_img)
             rec = Rollout(
                 obs=e.obs[0],
-                recon=agent.recon(agent_state, a_new),
                 reward=e.reward[0],
                 action=action[0],
                 task={k: v[0] for k, v in task.rollout_extras(e.data).items()},
                 plan={k: v[0] for k, v in info.items()} if agent.plans else {},
-                imagined=imagined,
+                images=agent.report(agent_state, a_new, info, k_img),
             )
             return (eval_env.step(e, action), a_new), rec
 

@@ -20,6 +20,7 @@ from flax import struct
 
 from elvis_mjx.networks import MLP, Decoder, Encoder, LayerNormGRU, TwoHot
 from elvis_mjx.optim import OPTIMIZERS
+from elvis_mjx.shapes import expect
 
 
 @dataclasses.dataclass(frozen=True)
@@ -224,6 +225,20 @@ def where_rows(mask, a, b):
     return jax.tree.map(lambda x, y: jnp.where(mask.reshape(mask.shape + (1,) * (x.ndim - 1)), x, y), a, b)
 
 
+def check_batch(cfg: WorldModelConfig, batch) -> dict[str, int]:
+    """ValueError at trace time unless the batch's arrays are [B, T, ...] of one B and T with this
+    world model's image and action sizes (and its belief sizes when it carries beliefs)."""
+    s = cfg.image_size
+    dims = expect("batch.obs", batch.obs, ("B", "T", s, s, 3))
+    expect("batch.action", batch.action, ("B", "T", cfg.action_size), dims)
+    for name in ("reward", "cont", "is_first"):
+        expect(f"batch.{name}", getattr(batch, name), ("B", "T"), dims)
+    if batch.belief_deter is not None:
+        expect("batch.belief_deter", batch.belief_deter, ("B", "T", cfg.deter), dims)
+        expect("batch.belief_stoch", batch.belief_stoch, ("B", "T", cfg.stoch), dims)
+    return dims
+
+
 def world_model_loss(model: WorldModel, params, batch, key):
     """ELBO terms on a batch of sequences (batch-major in, time-major inside).
 
@@ -235,6 +250,7 @@ def world_model_loss(model: WorldModel, params, batch, key):
     Returns (scalar loss, (metrics dict, posteriors Belief [T, B])).
     """
     cfg = model.cfg
+    check_batch(cfg, batch)
     two_hot = TwoHot(cfg.num_bins, cfg.bin_limit)
     tm = lambda x: jnp.swapaxes(x, 0, 1)
     obs = tm(batch.obs)

@@ -7,8 +7,8 @@ FRAMES: an .npz with `frames` (uint8 [T, H, W, 3]; heightmap images for sand_spr
 first frame always starts one); or a folder of images (sorted by name, read with OpenCV), where an
 image that cannot be read counts as missing. A missing frame is fed as a blank frame, as the
 agent's training sees a dropped one (`--frame-dropout`), and its belief carries the episode on.
-ACTIONS.npz gets `actions` (float32 [T, A]) and `recon` (uint8 [T, H, W, 3], the world model's
-picture of each step).
+ACTIONS.npz gets `actions` (float32 [T, A]) and, from an agent that reports one, `recon` (uint8
+[T, H, W, 3], the world model's picture of each step; meta.json's "images" says).
 
 This module imports jax and numpy only (OpenCV for image folders): none of the training code.
 """
@@ -28,13 +28,18 @@ EXIT_BAD_INPUT = 2
 
 
 class Policy:
-    """A loaded policy file: `reset()`, then `act(frame, first=False) -> (action, recon)` per step."""
+    """A loaded policy file: `reset()`, then `act(frame, first=False) -> (action, images)` per step
+    (images: {"recon": uint8 [H, W, 3]}, or {} for an agent that reports none)."""
 
     def __init__(self, path: str | pathlib.Path, seed: int = 0):
         import jax
 
         with zipfile.ZipFile(path) as z:
             self.meta = json.loads(z.read("meta.json"))
+            if self.meta.get("format") != "elvis-policy-2":
+                raise ValueError(
+                    f"format {self.meta.get('format')!r}; this runner reads elvis-policy-2 (export it again)"
+                )
             self._exported = jax.export.deserialize(bytearray(z.read("step.jaxexport")))
             with np.load(io.BytesIO(z.read("init_state.npz"))) as f:
                 self._init = [f[f"leaf_{i}"] for i in range(self.meta["state_leaves"])]
@@ -46,7 +51,7 @@ class Policy:
     def reset(self):
         self._state = list(self._init)
 
-    def act(self, frame: np.ndarray | None, first: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def act(self, frame: np.ndarray | None, first: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """frame: uint8 [H, W, 3], or None where it was not received (fed blank)."""
         import jax
 
@@ -55,8 +60,8 @@ class Policy:
         if frame.shape != self.observation_shape:
             raise ValueError(f"frame has shape {frame.shape}, the policy takes {self.observation_shape}")
         self._key, k = jax.random.split(self._key)
-        action, self._state, recon = self._call(self._state, frame.astype(np.uint8), np.bool_(first), k)
-        return np.asarray(action), np.asarray(recon)
+        action, self._state, images = self._call(self._state, frame.astype(np.uint8), np.bool_(first), k)
+        return np.asarray(action), {name: np.asarray(v) for name, v in images.items()}
 
 
 def read_frames(src: pathlib.Path, shape: tuple[int, ...]):
@@ -92,19 +97,22 @@ def read_frames(src: pathlib.Path, shape: tuple[int, ...]):
 
 
 def run(policy: Policy, frames: np.ndarray, missing: np.ndarray, first: np.ndarray):
-    actions, recons = [], []
+    """(actions [T, A], images {name: [T, ...]}) of the policy on the frames, one episode per `first`."""
+    actions, images = [], []
     for frame, gone, start in zip(frames, missing, first, strict=True):
-        a, r = policy.act(None if gone else frame, bool(start))
+        a, imgs = policy.act(None if gone else frame, bool(start))
         actions.append(a)
-        recons.append(r)
-    return np.stack(actions), np.stack(recons)
+        images.append(imgs)
+    return np.stack(actions), {k: np.stack([i[k] for i in images]) for k in images[0]}
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("policy", type=pathlib.Path)
     p.add_argument("frames", type=pathlib.Path, help=".npz with frames [T, H, W, 3] (+ missing, first) or a folder")
-    p.add_argument("out", type=pathlib.Path, help=".npz for actions [T, A] and recon [T, H, W, 3]")
+    p.add_argument(
+        "out", type=pathlib.Path, help=".npz for actions [T, A] and, if the agent reports it, recon [T, H, W, 3]"
+    )
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the planner's sampling")
     a = p.parse_args(argv)
     try:
@@ -117,8 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    actions, recons = run(policy, frames, missing, first)
-    np.savez_compressed(a.out, actions=actions, recon=recons)
+    actions, images = run(policy, frames, missing, first)
+    np.savez_compressed(a.out, allow_pickle=False, actions=actions, **images)
     m = policy.meta
     print(f"{len(actions)} steps ({int(missing.sum())} frames missing) of {m['task']} ({m['agent']}) -> {a.out}")
     return 0

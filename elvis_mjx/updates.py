@@ -13,8 +13,9 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from elvis_mjx import replay as RB
+from elvis_mjx import replay as buffer
 from elvis_mjx.agents.base import Agent
+from elvis_mjx.shapes import expect
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,18 +80,21 @@ def _zeros(names) -> dict:
     return {k: jnp.float32(0.0) for k in names}
 
 
-def make_updates(cfg: TrainConfig, agent: Agent, replay_like: RB.Replay) -> Updates:
+def make_updates(cfg: TrainConfig, agent: Agent, replay_like: buffer.Replay) -> Updates:
     """`replay_like`: any replay (or its shapes) holding at least one window, to name the metrics."""
 
     def once(agent_state, replay, key, fn=None):
         """With stored latents, the update's posteriors go back into the rows it replayed."""
         k_s, k_u = jax.random.split(key)
-        t, env_idx = RB.sample_index(replay, k_s, agent.batch_size, agent.seq_len)
-        agent_state, metrics, posts = (fn or agent.update)(agent_state, RB.gather(replay, t, env_idx), k_u)
+        t, env_idx = buffer.sample_index(replay, k_s, agent.batch_size, agent.seq_len)
+        batch = buffer.gather(replay, t, env_idx)
+        expect("batch.reward", batch.reward, (agent.batch_size, agent.seq_len))  # the agent's own sizes
+        agent_state, metrics, posts = (fn or agent.update)(agent_state, batch, k_u)
         if agent.latent is not None:
+            expect("posteriors.deter", posts.deter, (agent.seq_len, agent.batch_size, agent.latent[0]))
             to_batch = lambda x: jnp.swapaxes(x, 0, 1)  # [T, B, ...] -> [B, T, ...]
             stoch_idx = jnp.argmax(posts.stoch, -1)
-            replay = RB.write_latents(replay, t, env_idx, to_batch(posts.deter), to_batch(stoch_idx))
+            replay = buffer.write_latents(replay, t, env_idx, to_batch(posts.deter), to_batch(stoch_idx))
         return agent_state, replay, metrics
 
     # The metric names, abstractly (no compute): a phase that runs no update reports zeros for them.

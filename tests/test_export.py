@@ -71,13 +71,14 @@ def test_exported_policy_acts_as_the_in_process_one(sand):
     for t, frame in enumerate(frames):
         key, k = jax.random.split(key)
         want, a_state, info = act(a_state, jnp.asarray(frame)[None], jnp.asarray([t == 0]), k)
-        got, recon = policy.act(frame, first=t == 0)
+        got, images = policy.act(frame, first=t == 0)
         assert np.ptp(np.asarray(info["mode_scores"][0])) > 1e-3  # no ties to break by rounding
         np.testing.assert_allclose(got, np.asarray(want[0]), rtol=1e-4, atol=1e-4)
         # uint8 images: a rounding boundary may be crossed by float noise.
-        want_recon = np.asarray(tr.agent.recon(carry.agent, a_state)).astype(int)
-        assert np.abs(recon.astype(int) - want_recon).max() <= 1
+        want_recon = np.asarray(tr.agent.report(carry.agent, a_state, info, k)["recon"]).astype(int)
+        assert np.abs(images["recon"].astype(int) - want_recon).max() <= 1
     assert policy.meta["task"] == "sand_spray" and policy.meta["action_size"] == 2
+    assert policy.meta["format"] == "elvis-policy-2" and policy.meta["images"] == ["recon"]
 
 
 def test_runner_on_a_recorded_episode_with_frames_missing(sand, tmp_path):
@@ -127,6 +128,6 @@ def test_export_cli_on_a_run(full_run, tmp_path):
     assert export.main([str(full_run), str(out), "--platforms"]) == 0
     policy = Policy(out)
     assert policy.meta["checkpoint_step"] == 200 and policy.meta["task"] == TASK
-    a, recon = policy.act(np.zeros(policy.observation_shape, np.uint8), first=True)
-    assert a.shape == (2,) and recon.shape == (IMAGE, IMAGE, 3)
+    a, images = policy.act(np.zeros(policy.observation_shape, np.uint8), first=True)
+    assert a.shape == (2,) and images["recon"].shape == (IMAGE, IMAGE, 3)
     assert export.main([str(tmp_path / "nothing"), str(out)]) == 2

@@ -88,7 +88,7 @@ def test_frame_dropout_and_occluder_statistics():
 @pytest.mark.parametrize("kind", ["sphere", "capsule", "cylinder", "box", "ellipsoid"])
 def test_hit_distance_matches_a_ray_march(kind):
     """Analytic first-hit distances against marching each ray through the primitive's signed field."""
-    from tasks import render as R
+    from tasks import render
 
     rng = np.random.default_rng(0)
     size = {"sphere": (0.5, 0, 0), "capsule": (0.3, 0.7, 0), "cylinder": (0.4, 0.6, 0)}.get(kind, (0.5, 0.3, 0.4))
@@ -96,8 +96,8 @@ def test_hit_distance_matches_a_ray_march(kind):
     o = o[np.linalg.norm(o, axis=1) > 1.8]
     d = rng.normal(size=o.shape) * 0.5 - o
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    prim = R._Prim(kind, 0, False, size, (1, 1, 1, 1), 0.5, 0.5, 0.0, -1, (1.0, 1.0), False)
-    t = np.asarray(R._intersect(prim, jnp.asarray(o, jnp.float32), jnp.asarray(d, jnp.float32))[0])
+    prim = render._Prim(kind, 0, False, size, (1, 1, 1, 1), 0.5, 0.5, 0.0, -1, (1.0, 1.0), False)
+    t = np.asarray(render._intersect(prim, jnp.asarray(o, jnp.float32), jnp.asarray(d, jnp.float32))[0])
     ts = np.linspace(0.0, 8.0, 8001)
     p = o[:, None, :] + ts[None, :, None] * d[:, None, :]
     s = np.asarray(size)

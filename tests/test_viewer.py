@@ -84,6 +84,32 @@ def test_viewer_scene_modes_and_corrupt_rollout(cartpole_run):
         app.close()
 
 
+def test_an_agent_without_reconstructions_shows_its_observations_alone(cartpole_run, tmp_path):
+    """A rollout without "recon" and "imagined" (TD-MPC2 reports none: Agent.report) opens; the
+    Images panel shows the observation alone and says why. Its video is the observations alone."""
+    from elvis_mjx.outputs import write_video
+
+    run = tmp_path / "run"
+    shutil.copytree(cartpole_run, run)
+    newest = sorted((run / "rollouts").glob("eval_*.npz"))[-1]
+    with np.load(newest) as f:
+        kept = {k: f[k] for k in f.files if k not in ("recon", "imagined")}
+    np.savez_compressed(newest, **kept)
+    app, view = _open(run)
+    try:
+        assert view.ro is not None and "recon" not in view.ro
+        view.show_step(3)
+        obs = kept["obs"][3]
+        assert view.obs_image.image.shape == (3 * obs.shape[0], 3 * obs.shape[1], 3)
+        assert "no reconstruction" in view.images_note.content
+    finally:
+        app.close()
+    write_video(tmp_path / "obs.mp4", kept["obs"], None)
+    cap = cv2.VideoCapture(str(tmp_path / "obs.mp4"))
+    ok, frame = cap.read()
+    assert ok and frame.shape[0] == frame.shape[1]  # one image wide, not obs | reconstruction
+
+
 def test_viewer_opens_on_the_newest_episode_and_its_curves_have_points(cartpole_run, tmp_path):
     from elvis_mjx.outputs import read_metrics
 

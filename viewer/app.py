@@ -19,7 +19,8 @@ Layout of a view:
   Planner    one labelled bar per mode in its path's colour (score, normalised over the modes; the
              chosen mode starred), the action.
   Images     the 64x64 observation beside the world model's reconstruction; the decoded imagined
-             frames of the chosen mode's plan.
+             frames of the chosen mode's plan (what the agent reports: TD-MPC2 has no decoder, so its
+             observation stands alone, and the panel says so).
   Curves     eval return and training episode return vs agent steps (two uplot charts), re-read from
              metrics.jsonl every 2 s when it changed: reading the file never blocks train.py.
 The viewer only reads files; a broken file is reported and the server keeps running.
@@ -42,7 +43,7 @@ import viser
 
 from elvis_mjx.rollout import folder as rollout_folder
 from elvis_mjx.rollout import read as read_rollout
-from viewer import scene as S
+from viewer import scene as scenes
 
 if TYPE_CHECKING:
     import tasks
@@ -82,8 +83,8 @@ class Viewer:
         self.lock = threading.RLock()
         self.task: tasks.Task | None = None
         self.task_name: str | None = None
-        self.kin: S.Kinematics | None = None
-        self.geoms: list[S.GeomMesh] = []
+        self.kin: scenes.Kinematics | None = None
+        self.geoms: list[scenes.GeomMesh] = []
         self.episodes: tuple[str, ...] = (NONE,)
         self.error: str | None = None  # what stops the run from being shown (missing or unreadable files)
         self.curve_data: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -170,8 +171,8 @@ class Viewer:
             self.kin, self.geoms = None, []
             centre = np.zeros(3)
         else:
-            self.kin = S.Kinematics(model, task.action_repeat * task.n_sub_steps)
-            self.geoms = S.geom_meshes(model)
+            self.kin = scenes.Kinematics(model, task.action_repeat * task.n_sub_steps)
+            self.geoms = scenes.geom_meshes(model)
             centre = self.kin.poses(model.qpos0)[0].mean(0)
         # Look at the tracked body from the front-left, as the DMC cameras roughly do.
         self.server.initial_camera.look_at = np.asarray(centre, np.float64)
@@ -190,7 +191,7 @@ class Viewer:
         out: dict | str
         try:
             out = read_rollout(path)
-            for key in ("qpos", "obs", "recon"):
+            for key in ("qpos", "obs"):
                 if key not in out:
                     raise KeyError(f"no '{key}' array")
         except Exception as err:  # noqa: BLE001 - a half-written or foreign file
@@ -205,7 +206,7 @@ class Viewer:
         """A mode's action sequence replayed from step t's state, as points [H + 1, 3]."""
         if self.kin is not None:
             return self.kin.replay(ro["qpos"][t], ro["qvel"][t], actions)
-        xy = S.spray_replay(self.task, ro["qpos"][t], ro["qvel"][t], actions)
+        xy = scenes.spray_replay(self.task, ro["qpos"][t], ro["qvel"][t], actions)
         return np.concatenate([xy, np.full((xy.shape[0], 1), 0.3)], 1)
 
     # ------------------------------------------------------------------ curves, playback (shared)
@@ -325,6 +326,7 @@ class View:
         with gui.add_folder("Images"):
             self.obs_image = gui.add_image(np.zeros((64, 128, 3), np.uint8), label="observation | reconstruction")
             self.imag_image = gui.add_image(np.zeros((64, 64, 3), np.uint8), label="imagined (chosen mode)")
+            self.images_note = gui.add_markdown("")
         with gui.add_folder("Curves"):
             # One chart per series, each over its own steps: eval and training rows come at different
             # steps, and a shared x axis would need gaps, which reach uPlot as NaN and blank the chart.
@@ -449,7 +451,7 @@ class View:
                 h.position, h.wxyz = pos[gm.geom], quat[gm.geom]
         elif "height" in ro and app.task is not None:
             c = app.task.config
-            verts, faces = S.heightmap_mesh(ro["height"][t], c.panel_size, z_scale=5.0)
+            verts, faces = scenes.heightmap_mesh(ro["height"][t], c.panel_size, z_scale=5.0)
             self.geom_handles[-2] = self.scene.add_mesh_simple(
                 "/geoms/heightmap", verts, faces, color=(194, 160, 110), flat_shading=False
             )
@@ -505,8 +507,11 @@ class View:
         self.plan_text.content = "  \n".join(lines)
 
     def _draw_images(self, ro, t):
-        pair = np.concatenate([ro["obs"][t], ro["recon"][t]], 1)
+        pair = np.concatenate([ro["obs"][t], ro["recon"][t]], 1) if "recon" in ro else ro["obs"][t]
         self.obs_image.image = np.repeat(np.repeat(pair, 3, 0), 3, 1)
+        self.images_note.content = (
+            "" if "recon" in ro else "This agent reports no reconstruction: the observation alone."
+        )
         if "imagined" in ro:
             frames = ro["imagined"][t][:8]
             self.imag_image.image = np.concatenate(list(frames), 1)

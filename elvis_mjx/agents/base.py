@@ -16,7 +16,6 @@ states are kept and the skip is counted, so a NaN never reaches a checkpoint.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol
 
 import jax
@@ -83,8 +82,10 @@ class ActFn(Protocol):
 
 class ReportFn(Protocol):
     def __call__(self, state: AgentState, act_state: Any, info: dict[str, jax.Array], key: jax.Array, /) -> Images:
-        """What the agent can show of env 0 after an act (info: that act's info): ELVIS's
-        reconstruction and imagination, nothing for an agent without a decoder."""
+        """What the agent can show of env 0 after an act (act_state and info: that act's): ELVIS and
+        DreamerV3 "recon" (the decoder's image of the belief, uint8 [S, S, 3]) and, when planning,
+        "imagined" (the decoded imagination along the chosen mode, [H, S, S, 3]); {} for an agent
+        without a decoder (TD-MPC2). Rollout files, videos and the viewer show what is there."""
         ...
 
 
@@ -104,8 +105,7 @@ class Agent:
     pretrain: UpdateFn  # the seed-data pretraining update (ELVIS, DreamerV3: the world model alone)
     init_act_state: InitActStateFn
     act: ActFn
-    recon: Callable[[AgentState, Any], jax.Array]  # env 0's reconstruction uint8 [S, S, 3]
-    imagine: Callable[[AgentState, Any, jax.Array, jax.Array], jax.Array | None]  # [H, S, S, 3] or None
+    report: ReportFn
     note_eval: NoteEvalFn
     batch_size: int  # sequences per update
     seq_len: int  # steps per sequence

@@ -22,9 +22,9 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from elvis_mjx import actor_critic as AC
-from elvis_mjx import planner as P
-from elvis_mjx import returns as R
+from elvis_mjx import actor_critic as ac
+from elvis_mjx import planner as mppi
+from elvis_mjx import returns as rets
 from elvis_mjx.agents import policy
 from elvis_mjx.agents.base import Agent, AgentState, guarded_step, to_uint8, tree_finite
 from elvis_mjx.optim import make_optimizer
@@ -45,7 +45,7 @@ if TYPE_CHECKING:  # the run's config nests this package's configs
 
 @dataclasses.dataclass(frozen=True)
 class Learner:
-    nets: AC.Nets
+    nets: ac.Nets
     optims: dict
     init: Callable  # key -> AgentState
     update: Callable  # (state, batch, key) -> (state, metrics, posteriors Belief [T, B])
@@ -59,11 +59,11 @@ class Grads(struct.PyTreeNode):
     loss: dict[str, jax.Array]
     grads: dict
     metrics: dict[str, jax.Array]
-    norms: AC.ACNorms
+    norms: ac.ACNorms
     posts: Belief
 
 
-def make_optims(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig) -> dict:
+def make_optims(wm_cfg: WorldModelConfig, ac_cfg: ac.ActorCriticConfig) -> dict:
     """One optax optimiser per trained part: the world model, the actor, the critics."""
     ac_opt = lambda eps: make_optimizer(ac_cfg.optimizer, ac_cfg.lr, eps, ac_cfg.clip, ac_cfg.warmup)  # noqa: E731
     return {
@@ -73,7 +73,7 @@ def make_optims(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig) -> dict:
     }
 
 
-def make_init(nets: AC.Nets, optims: dict, wm_cfg: WorldModelConfig) -> Callable:
+def make_init(nets: ac.Nets, optims: dict, wm_cfg: WorldModelConfig) -> Callable:
     """init(key) -> AgentState: fresh parameters, the slow critics a copy of the critics."""
 
     def init(key) -> AgentState:
@@ -89,20 +89,20 @@ def make_init(nets: AC.Nets, optims: dict, wm_cfg: WorldModelConfig) -> Callable
             "slow_critic": jax.tree.map(jnp.copy, critic_params),  # own buffers (donation)
         }
         opt = {k: optims[k].init(params[k]) for k in optims}
-        return AgentState(params, opt, AC.ACNorms.create(), jnp.int32(0), jnp.int32(0))
+        return AgentState(params, opt, ac.ACNorms.create(), jnp.int32(0), jnp.int32(0))
 
     return init
 
 
-def critic_loss(nets: AC.Nets, critic_params, slow_params, aux: AC.ActorLossAux, posts: Belief, batch: Step, key):
+def critic_loss(nets: ac.Nets, critic_params, slow_params, aux: ac.ActorLossAux, posts: Belief, batch: Step, key):
     """On the imagined returns, plus (`repval` > 0) on the replayed window's own returns."""
     ac_cfg = nets.ac_cfg
     k_i, k_r = jax.random.split(key)
-    loss, metrics = AC.critic_loss(nets, critic_params, slow_params, aux.feats, aux.ret, aux.weight, k_i)
+    loss, metrics = ac.critic_loss(nets, critic_params, slow_params, aux.feats, aux.ret, aux.weight, k_i)
     if ac_cfg.repval > 0:
         t, b = posts.deter.shape[:2]
         boot = aux.ret[0].reshape(t, b)  # imagination started from every posterior, T-major
-        r_loss, r_metrics = AC.replay_critic_loss(
+        r_loss, r_metrics = ac.replay_critic_loss(
             nets, critic_params, slow_params, features(posts), batch.reward, batch.cont, batch.is_first, boot, k_r
         )
         loss = loss + ac_cfg.repval * r_loss
@@ -110,7 +110,7 @@ def critic_loss(nets: AC.Nets, critic_params, slow_params, aux: AC.ActorLossAux,
     return loss, metrics
 
 
-def compute_grads(nets: AC.Nets, state: AgentState, batch: Step, key, train_ac: bool) -> Grads:
+def compute_grads(nets: ac.Nets, state: AgentState, batch: Step, key, train_ac: bool) -> Grads:
     """The world model's loss and gradient on the batch, then (train_ac) the actor's and the critics'
     on imagination from every posterior state of it."""
     ac_cfg = nets.ac_cfg
@@ -125,15 +125,15 @@ def compute_grads(nets: AC.Nets, state: AgentState, batch: Step, key, train_ac: 
     start = Belief(start.deter, start.stoch, start.logits)
     # The λ gate's running scales follow the critics on these real states (reference order:
     # before the imagined returns that they normalise).
-    lam = R.update_lambda_scales(
-        state.norms.lam, AC.critic_values(nets, params["critic"], features(start)), ac_cfg.ucb_beta, ac_cfg.norm_rate
+    lam = rets.update_lambda_scales(
+        state.norms.lam, ac.critic_values(nets, params["critic"], features(start)), ac_cfg.ucb_beta, ac_cfg.norm_rate
     )
     out = Grads({"wm": wm_loss}, {"wm": wm_grads}, dict(wm_metrics), state.norms.replace(lam=lam), posts)
     if not train_ac:
         return out
     with jax.named_scope("actor"):
         (a_loss, aux), a_grads = jax.value_and_grad(
-            lambda ap: AC.actor_loss(nets, ap, params, start, out.norms, k_ac), has_aux=True
+            lambda ap: ac.actor_loss(nets, ap, params, start, out.norms, k_ac), has_aux=True
         )(params["actor"])
     with jax.named_scope("critics"):
         (c_loss, c_metrics), c_grads = jax.value_and_grad(
@@ -147,7 +147,7 @@ def compute_grads(nets: AC.Nets, state: AgentState, batch: Step, key, train_ac: 
     )
 
 
-def apply_grads(nets: AC.Nets, optims: dict, state: AgentState, g: Grads) -> tuple[AgentState, dict]:
+def apply_grads(nets: ac.Nets, optims: dict, state: AgentState, g: Grads) -> tuple[AgentState, dict]:
     """Each part's optimiser step, the slow critics' EMA (when the critics trained), the whole update
     kept only if every loss and gradient is finite. Returns (state, metrics incl. the health ones)."""
     params = state.params
@@ -175,8 +175,8 @@ def apply_grads(nets: AC.Nets, optims: dict, state: AgentState, g: Grads) -> tup
     return new_state, metrics
 
 
-def make_learner(wm_cfg: WorldModelConfig, ac_cfg: AC.ActorCriticConfig) -> Learner:
-    nets = AC.make_nets(wm_cfg, ac_cfg)
+def make_learner(wm_cfg: WorldModelConfig, ac_cfg: ac.ActorCriticConfig) -> Learner:
+    nets = ac.make_nets(wm_cfg, ac_cfg)
     optims = make_optims(wm_cfg, ac_cfg)
 
     def step(state: AgentState, batch: Step, key, train_ac: bool):
@@ -206,10 +206,10 @@ def configs(cfg: Config, action_size: int, episode_length: int, image_size: int 
 class Parts:
     """ELVIS's own modules and configs (for benchmarks and probes; the loop never reads them)."""
 
-    nets: AC.Nets
+    nets: ac.Nets
     wm_cfg: WorldModelConfig
-    ac_cfg: AC.ActorCriticConfig
-    plan_cfg: P.PlannerConfig
+    ac_cfg: ac.ActorCriticConfig
+    plan_cfg: mppi.PlannerConfig
 
 
 def build(cfg: Config, task) -> Agent:
@@ -224,14 +224,17 @@ def build(cfg: Config, task) -> Agent:
         noise = plan_cfg.explore_std if explore else 0.0
         return policy.act(nets, plan_cfg, use_planner, st.params, st.norms, a_st, obs, first, key, noise, explore)
 
-    def recon(st, a_st):
+    def report(st, a_st, info, key) -> dict[str, jax.Array]:
+        """Env 0's reconstruction and, when planning, the decoded imagination along its chosen mode."""
+        wm = st.params["wm"]
         feat0 = features(jax.tree.map(lambda x: x[0], a_st.belief))
-        return to_uint8(nets.wm.apply(st.params["wm"], feat0, method=WorldModel.decode))
-
-    def imagine(st, a_st, seq, key):
-        b0 = jax.tree.map(lambda x: x[0:1], a_st.belief)
-        traj = imagine_actions(nets.wm, st.params["wm"], b0, seq[:, None], key, mode=True)
-        return to_uint8(nets.wm.apply(st.params["wm"], features(traj)[1:, 0], method=WorldModel.decode))
+        out = {"recon": to_uint8(nets.wm.apply(wm, feat0, method=WorldModel.decode))}
+        if use_planner:
+            b0 = jax.tree.map(lambda x: x[0:1], a_st.belief)
+            seq = info["mean"][0, info["best_mode"][0]]  # [H, A]
+            traj = imagine_actions(nets.wm, wm, b0, seq[:, None], key, mode=True)
+            out["imagined"] = to_uint8(nets.wm.apply(wm, features(traj)[1:, 0], method=WorldModel.decode))
+        return out
 
     def note_eval(st: AgentState, mean_return) -> AgentState:
         """The λ gate switches from the critics' relative spread to UCB once an eval's mean return
@@ -246,8 +249,7 @@ def build(cfg: Config, task) -> Agent:
         pretrain=learner.pretrain,
         init_act_state=lambda n: policy.init_act_state(nets, plan_cfg, n),
         act=act,
-        recon=recon,
-        imagine=imagine,
+        report=report,
         note_eval=note_eval,
         batch_size=cfg.train.batch_size,
         seq_len=cfg.train.seq_len,

@@ -15,8 +15,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from elvis_mjx import actor_critic as AC
-from elvis_mjx import planner as P
+from elvis_mjx import actor_critic as ac
+from elvis_mjx import planner as mppi
 from elvis_mjx.rssm import Belief, WorldModel, features, imagine_actions, initial_belief, where_rows
 
 
@@ -25,12 +25,12 @@ class ActState(struct.PyTreeNode):
 
     belief: Belief
     prev_action: jax.Array
-    planner: P.PlannerState
+    planner: mppi.PlannerState
 
 
-def init_act_state(nets: AC.Nets, plan_cfg: P.PlannerConfig, num_envs: int) -> ActState:
+def init_act_state(nets: ac.Nets, plan_cfg: mppi.PlannerConfig, num_envs: int) -> ActState:
     a = nets.wm_cfg.action_size
-    pstate = P.PlannerState.create(plan_cfg, a)
+    pstate = mppi.PlannerState.create(plan_cfg, a)
     return ActState(
         belief=initial_belief(nets.wm_cfg, (num_envs,)),
         prev_action=jnp.zeros((num_envs, a)),
@@ -39,7 +39,7 @@ def init_act_state(nets: AC.Nets, plan_cfg: P.PlannerConfig, num_envs: int) -> A
 
 
 def make_world_model_score(
-    nets: AC.Nets, params, norms: AC.ACNorms, belief: Belief, key, bonus: float = 0.0, depth: float = 0.97
+    nets: ac.Nets, params, norms: ac.ACNorms, belief: Belief, key, bonus: float = 0.0, depth: float = 0.97
 ):
     """score_fn(actions [N, H, A]) -> G_0 [N] from one env's belief [..].
 
@@ -52,7 +52,7 @@ def make_world_model_score(
         n, h = actions.shape[:2]
         start = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), belief)
         traj = imagine_actions(nets.wm, params["wm"], start, jnp.swapaxes(actions, 0, 1), key, mode=True)
-        imag = AC.imagined_return(nets, params, features(traj), norms.lam)
+        imag = ac.imagined_return(nets, params, features(traj), norms.lam)
         ret, norm = imag.ret, imag.norm
         if bonus:
             ret = ret.at[0].add(bonus * jnp.sum((depth ** jnp.arange(h))[:, None] * norm[:h], 0))
@@ -61,7 +61,7 @@ def make_world_model_score(
     return score
 
 
-def actor_prior(nets: AC.Nets, params, belief: Belief, horizon: int, key, num: int = 0):
+def actor_prior(nets: ac.Nets, params, belief: Belief, horizon: int, key, num: int = 0):
     """The actor's H-step proposal from `belief`: its mean sequence [H, A] along the imagined rollout
     and `num` sampled sequences [num, H, A] (policy candidates for the planner)."""
 
@@ -69,7 +69,7 @@ def actor_prior(nets: AC.Nets, params, belief: Belief, horizon: int, key, num: i
         def step(carry, kk):
             bb = carry
             mean, std = nets.actor.apply(params["actor"], features(bb))
-            a = AC.sample_action(mean, std, kk).action if sample else mean
+            a = ac.sample_action(mean, std, kk).action if sample else mean
             return nets.wm.apply(params["wm"], bb, a, kk, True, method=WorldModel.img_step), a
 
         _, acts = jax.lax.scan(step, b, jax.random.split(k, horizon), unroll=nets.wm_cfg.unroll)
@@ -84,16 +84,16 @@ def actor_prior(nets: AC.Nets, params, belief: Belief, horizon: int, key, num: i
 
 
 def plan_one(
-    nets: AC.Nets,
-    plan_cfg: P.PlannerConfig,
+    nets: ac.Nets,
+    plan_cfg: mppi.PlannerConfig,
     params,
-    norms: AC.ACNorms,
+    norms: ac.ACNorms,
     belief: Belief,
     pstate,
     key,
     stochastic: bool,
     explore_std: float,
-) -> P.PlanResult:
+) -> mppi.PlanResult:
     """GMM-MPPI for one env from its posterior belief: the actor's prior (its mean sequence and, when
     `policy_samples_max`, its sampled candidates) scored by the world model's λ-return."""
     n_pol = plan_cfg.policy_samples_max
@@ -106,15 +106,15 @@ def plan_one(
         pol = jnp.concatenate([pol, pad], 1)
     bonus = plan_cfg.uncertainty_bonus if stochastic else 0.0
     score = make_world_model_score(nets, params, norms, belief, k_score, bonus, plan_cfg.bonus_depth)
-    return P.plan(score, pstate, prior, k_p, plan_cfg, policy_samples=pol, explore_std=explore_std)
+    return mppi.plan(score, pstate, prior, k_p, plan_cfg, policy_samples=pol, explore_std=explore_std)
 
 
 def act(
-    nets: AC.Nets,
-    plan_cfg: P.PlannerConfig,
+    nets: ac.Nets,
+    plan_cfg: mppi.PlannerConfig,
     use_planner: bool,
     params,
-    norms: AC.ACNorms,
+    norms: ac.ACNorms,
     state: ActState,
     obs,
     is_first,
@@ -136,11 +136,11 @@ def act(
     if not use_planner:
         mean, std = nets.actor.apply(params["actor"], features(post))
         if stochastic:
-            action = jax.vmap(lambda m, s, k: AC.sample_action(m, s, k).action)(mean, std, keys)
+            action = jax.vmap(lambda m, s, k: ac.sample_action(m, s, k).action)(mean, std, keys)
         else:
             action = mean
         return action, ActState(post, action, state.planner), {}
-    pstate = where_rows(keep, state.planner, P.PlannerState.create(plan_cfg, nets.wm_cfg.action_size))
+    pstate = where_rows(keep, state.planner, mppi.PlannerState.create(plan_cfg, nets.wm_cfg.action_size))
     one = lambda b, ps, k: plan_one(nets, plan_cfg, params, norms, b, ps, k, stochastic, explore_std)  # noqa: E731
     result = jax.vmap(one)(post, pstate, keys)
     info = {
@@ -151,4 +151,4 @@ def act(
         "top_samples": result.top_samples,
         "top_scores": result.top_scores,
     }
-    return result.action, ActState(post, result.action, jax.vmap(P.next_state)(result)), info
+    return result.action, ActState(post, result.action, jax.vmap(mppi.next_state)(result)), info

@@ -37,7 +37,7 @@ import optax
 from flax import linen as nn
 from flax import struct
 
-from elvis_mjx import returns as R
+from elvis_mjx import returns as rets
 from elvis_mjx.agents.base import Agent, AgentState, guarded_step
 from elvis_mjx.networks import TwoHot, ensemble
 from elvis_mjx.replay import Step
@@ -286,14 +286,14 @@ def model_loss(model: Model, params, target_q, batch: Window, key, cfg: TDMPC2Co
     return loss, (metrics, jax.lax.stop_gradient(zs))
 
 
-def policy_loss(model: Model, policy_params, params, zs, valid, scale: R.NormState, key, cfg: TDMPC2Config):
+def policy_loss(model: Model, policy_params, params, zs, valid, scale: rets.NormState, key, cfg: TDMPC2Config):
     """-(Q_avg / scale + entropy_coef * entropy), ρ^t-weighted; zs [H, B, L]. Returns (loss, (metrics, scale))."""
     two_hot = TwoHot(cfg.num_bins, cfg.vmax)
     k_pi, k_q = jax.random.split(key)
     p = {"params": {**params["params"], "policy": policy_params}}
     a, entropy = model.apply(p, zs, k_pi, method=Model.pi)
     q = jnp.mean(_two_random_heads(model.apply(jax.lax.stop_gradient(params), zs, a, method=Model.q), two_hot, k_q), 0)
-    scale = R.update_norm(scale, q[0])
+    scale = rets.update_norm(scale, q[0])
     s = jax.lax.stop_gradient(jnp.maximum(scale.high - scale.low, 1.0))
     w = (cfg.rho ** jnp.arange(zs.shape[0]))[:, None] * valid
     loss = -jnp.mean(jnp.sum(w * (cfg.entropy_coef * entropy + q / s), 0)) / zs.shape[0]
@@ -463,7 +463,7 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
             "target_q": jax.tree.map(jnp.copy, params["params"]["qs"]),
         }
         opt = {"model": optim.init(model_params), "policy": pi_optim.init(all_params["policy"])}
-        return AgentState(all_params, opt, R.NormState.create(), jnp.int32(0), jnp.int32(0))
+        return AgentState(all_params, opt, rets.NormState.create(), jnp.int32(0), jnp.int32(0))
 
     def init_act_state(num_envs: int) -> TDMPC2ActState:
         return TDMPC2ActState(
@@ -501,7 +501,7 @@ def make(cfg: Config, task) -> Agent:
         raise ValueError(f"tdmpc2 needs 64x64 pixel frames, got {shape} (leave env.image_size at 0)")
     td = make_tdmpc2(
         dataclasses.replace(
-            own, action_size=task.action_size, discount=own.discount or R.episode_discount(task.episode_length)
+            own, action_size=task.action_size, discount=own.discount or rets.episode_discount(task.episode_length)
         )
     )
     c = td.cfg
@@ -511,8 +511,7 @@ def make(cfg: Config, task) -> Agent:
         pretrain=td.pretrain,
         init_act_state=td.init_act_state,
         act=td.act,
-        recon=lambda st, a_st: jnp.zeros(task.observation_shape, jnp.uint8),  # no decoder
-        imagine=lambda st, a_st, seq, key: None,
+        report=lambda st, a_st, info, key: {},  # no decoder: nothing to show but the observations
         note_eval=lambda st, mean_return: st,
         batch_size=max(1, cfg.train.batch_size * cfg.train.seq_len // (c.horizon + 1)),
         seq_len=c.seq_len,

@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Issue 31's update questions in one short device call (~6-7 minutes after the machine starts), for a
+# lease too short for learning runs: the bf16 matmul peak (peak.txt), the per-op profile of the
+# default preset's 64 x 64 update in float32 and bfloat16 (profile.md: updates/s, by part, top ops),
+# then the same update at --seeds 1 and 4 (seeds_model.txt). Each table is written as it finishes.
+#   bash bench/gpu_short31.sh
+set -uo pipefail
+cd "$(dirname "$0")/.."
+source bench/gpu_bench.sh
+git log -1 --format=%h 2>/dev/null | tee -a "$OUT/gpu.txt"
+t 40 python3 bench/peak.py | tee "$OUT/peak.txt"
+PYTHONUNBUFFERED=1 t 230 python3 bench/profile_update.py --preset default --batch 64x64 --dtypes float32 bfloat16 \
+  --updates 5 --out "$OUT" | tee "$OUT/profile.log"
+t 170 python3 bench/model.py --preset default --batch 64x64 --dtypes float32 --seeds 1 4 --updates 5 | tee "$OUT/seeds_model.txt"
