@@ -154,6 +154,7 @@ def test_tdmpc2_trains_end_to_end_in_the_tiny_preset(cache_env, tmp_path):
     assert trained, "no update ran"
     for k in ("loss/consistency", "loss/reward", "loss/value", "loss/actor"):
         assert all(np.isfinite(r[k]) for r in trained), k
+    assert all(r["train/nonfinite_wm"] == 0 and r["train/nonfinite_actor"] == 0 for r in trained)
     assert rows[-1]["step"] == 100 and np.isfinite(rows[-1]["eval/return_mean"])
     ro = np.load(sorted((logdir / "rollouts").glob("*.npz"))[-1])
     assert ro["mean"].shape[1:] == (1, 3, 2)  # one mode, horizon 3, the toy task's two actions
