@@ -16,7 +16,7 @@ states are kept and the skip is counted, so a NaN never reaches a checkpoint.
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
 import jax
 import jax.numpy as jnp
@@ -27,13 +27,18 @@ if TYPE_CHECKING:  # types only: the contract's batch and beliefs
     from elvis_mjx.rssm import Belief
 
 
-class AgentState(struct.PyTreeNode):
-    """A learner's whole state. params / opt: per-part pytrees (each agent names its parts);
-    norms: the agent's running scales (ELVIS: actor_critic.ACNorms, TD-MPC2: returns.NormState)."""
+NormsT = TypeVar("NormsT")
 
-    params: dict
-    opt: dict
-    norms: Any
+
+class AgentState(struct.PyTreeNode, Generic[NormsT]):
+    """A learner's whole state. params / opt: {part: pytree} (each agent names its parts: ELVIS "wm",
+    "actor", "critic", "slow_critic"; TD-MPC2 "model", "policy", "target_q"); norms: the agent's
+    running scales, its type the parameter (AgentState[actor_critic.ACNorms] for the RSSM learner,
+    AgentState[returns.NormState] for TD-MPC2)."""
+
+    params: dict[str, Any]
+    opt: dict[str, Any]
+    norms: NormsT
     updates: jax.Array  # int32 [] successful updates
     skipped: jax.Array  # int32 [] updates skipped for a non-finite loss
 

@@ -76,7 +76,7 @@ def make_optims(wm_cfg: WorldModelConfig, ac_cfg: ac.ActorCriticConfig) -> dict:
 def make_init(nets: ac.Nets, optims: dict, wm_cfg: WorldModelConfig) -> Callable:
     """init(key) -> AgentState: fresh parameters, the slow critics a copy of the critics."""
 
-    def init(key) -> AgentState:
+    def init(key) -> AgentState[ac.ACNorms]:
         k_wm, k_a, k_c = jax.random.split(key, 3)
         _, wm_params = init_world_model(wm_cfg, k_wm)
         feat = jnp.zeros((1, wm_cfg.feat_size))
@@ -110,7 +110,7 @@ def critic_loss(nets: ac.Nets, critic_params, slow_params, aux: ac.ActorLossAux,
     return loss, metrics
 
 
-def compute_grads(nets: ac.Nets, state: AgentState, batch: Step, key, train_ac: bool) -> Grads:
+def compute_grads(nets: ac.Nets, state: AgentState[ac.ACNorms], batch: Step, key, train_ac: bool) -> Grads:
     """The world model's loss and gradient on the batch, then (train_ac) the actor's and the critics'
     on imagination from every posterior state of it."""
     ac_cfg = nets.ac_cfg
@@ -147,7 +147,9 @@ def compute_grads(nets: ac.Nets, state: AgentState, batch: Step, key, train_ac: 
     )
 
 
-def apply_grads(nets: ac.Nets, optims: dict, state: AgentState, g: Grads) -> tuple[AgentState, dict]:
+def apply_grads(
+    nets: ac.Nets, optims: dict, state: AgentState[ac.ACNorms], g: Grads
+) -> tuple[AgentState[ac.ACNorms], dict]:
     """Each part's optimiser step, the slow critics' EMA (when the critics trained), the whole update
     kept only if every loss and gradient is finite. Returns (state, metrics incl. the health ones)."""
     params = state.params

@@ -419,7 +419,7 @@ def make_update(model: Model, optim, pi_optim, cfg: TDMPC2Config) -> Callable:
     (encoder, dynamics, reward, Q heads) on its loss, then the policy on the model's latents, the
     target Q heads' EMA; no latents to store."""
 
-    def update(state: AgentState, batch: Step, key) -> tuple[AgentState, dict, None]:
+    def update(state: AgentState[rets.NormState], batch: Step, key) -> tuple[AgentState[rets.NormState], dict, None]:
         k_m, k_p = jax.random.split(key)
         w = windows(batch, cfg)
         params = state.params
@@ -457,7 +457,7 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
     model = Model(cfg)
     optim, pi_optim = make_optims(cfg)
 
-    def init(key) -> AgentState:
+    def init(key) -> AgentState[rets.NormState]:
         k_p, k_pi = jax.random.split(key)
         obs = jnp.zeros((1, 64, 64, 3 * cfg.frames), jnp.uint8)
         params = model.init(k_p, obs, jnp.zeros((1, cfg.action_size)), k_pi, method=Model.init_all)
