@@ -142,7 +142,7 @@ def make_summarize(updates: Updates) -> Callable:
     """summarize(outs StepOutput [chunk_steps], trained f32 [chunk_steps], agent_state, env_state) ->
     one seed's chunk metrics: update metrics averaged over the steps that trained, episodes, health."""
 
-    def summarize(outs: StepOutput, trained, agent_state: AgentState, env_state: EnvState) -> dict:
+    def summarize(outs: StepOutput, trained, agent_state: AgentState, env_state: EnvState) -> dict[str, jax.Array]:
         n_train, episodes = jnp.sum(trained), jnp.sum(outs.ep_count)
         summary = {k: jnp.sum(outs.metrics[k] * trained) / jnp.maximum(n_train, 1.0) for k in updates.names}
         summary["train/episodes"] = episodes

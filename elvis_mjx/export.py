@@ -30,7 +30,7 @@ EXIT_BAD_INPUT = 2
 FORMAT = "elvis-policy-2"  # 1: step returned a recon array (zeros without a decoder), not images
 
 
-def export_policy(trainer, agent_state, meta: dict, platforms: tuple[str, ...] = ()) -> bytes:
+def export_policy(trainer, agent_state, meta: dict[str, object], platforms: tuple[str, ...] = ()) -> bytes:
     """The policy file's bytes for `trainer`'s acting with `agent_state` (parameters baked in)."""
     import jax
     import jax.numpy as jnp

@@ -28,13 +28,13 @@ class MetricsLogger:
 
             self.writer = SummaryWriter(str(logdir / "tb"), purge_step=purge_step)
 
-    def log(self, step: int, metrics: dict) -> None:
+    def log(self, step: int, metrics: dict[str, float | list[float]]) -> None:
         """One JSON line; a non-finite value is left out of it (JSON has no NaN), so every line
         parses with any JSON reader and readers test `name in row`. A value given as a list (one
         per seed of a multi-seed run) is written as its mean under its name and as the list under
         row["seeds"][name] (null for a non-finite seed); TensorBoard gets NAME/seed_S per seed."""
         per_seed = {k: [float(x) for x in v] for k, v in metrics.items() if isinstance(v, list | tuple)}
-        means = {k: float(np.mean(per_seed[k])) if k in per_seed else float(v) for k, v in metrics.items()}
+        means = {k: float(np.mean(v)) for k, v in metrics.items()}  # a lone value is its own mean
         clean = {k: v for k, v in means.items() if math.isfinite(v)}
         row: dict[str, object] = {"step": int(step), "time": time.time(), **clean}
         if per_seed:

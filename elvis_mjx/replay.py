@@ -43,7 +43,7 @@ class Replay(struct.PyTreeNode):
     pos: jax.Array  # int32 [] rows written so far (slot = pos % C)
 
 
-def record_spec(obs_shape, action_size, latent: tuple[int, int] | None = None) -> dict:
+def record_spec(obs_shape, action_size, latent: tuple[int, int] | None = None) -> dict[str, tuple]:
     """Step field -> (shape, dtype) of one env's step."""
     spec = {
         "obs": (tuple(obs_shape), jnp.uint8),

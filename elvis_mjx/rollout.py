@@ -33,16 +33,16 @@ class Rollout(struct.PyTreeNode):
     obs: jax.Array
     reward: jax.Array
     action: jax.Array
-    task: dict
-    plan: dict
-    images: dict
+    task: dict[str, jax.Array]
+    plan: dict[str, jax.Array]
+    images: dict[str, jax.Array]
 
     @property
     def recon(self):
         """The agent's reconstructions [T, S, S, 3], or None if it reports none."""
         return self.images.get("recon")
 
-    def arrays(self) -> dict:
+    def arrays(self) -> dict[str, jax.Array]:
         """The file's arrays: the fixed fields, then the task's, the planner's and the agent's images
         at top level."""
         out = {"obs": self.obs, "reward": self.reward, "action": self.action}
@@ -121,7 +121,7 @@ def write(path: pathlib.Path, task: str, step: int, rollout: Rollout, returns) -
     tmp.replace(path)
 
 
-def read(path: pathlib.Path) -> dict:
+def read(path: pathlib.Path) -> dict[str, np.ndarray]:
     """A rollout file's arrays by name (raises ValueError for a file holding Python objects)."""
     with np.load(path) as f:
         return {k: f[k] for k in f.files}

@@ -71,11 +71,11 @@ class Updates:
     phase: Callable
     names: tuple[str, ...]
 
-    def zeros(self) -> dict:
+    def zeros(self) -> dict[str, jax.Array]:
         return _zeros(self.names)
 
 
-def _zeros(names) -> dict:
+def _zeros(names) -> dict[str, jax.Array]:
     """The metrics of a phase that runs no update."""
     return {k: jnp.float32(0.0) for k in names}
 

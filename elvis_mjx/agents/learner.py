@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -46,7 +46,7 @@ if TYPE_CHECKING:  # the run's config nests this package's configs
 @dataclasses.dataclass(frozen=True)
 class Learner:
     nets: ac.Nets
-    optims: dict
+    optims: dict[str, optax.GradientTransformation]
     init: Callable  # key -> AgentState
     update: Callable  # (state, batch, key) -> (state, metrics, posteriors Belief [T, B])
     pretrain: Callable  # the same for the world model alone (seed pretraining)
@@ -57,13 +57,13 @@ class Grads(struct.PyTreeNode):
     trains), its metrics, the norms it moved, and the batch's posteriors Belief [T, B]."""
 
     loss: dict[str, jax.Array]
-    grads: dict
+    grads: dict[str, Any]
     metrics: dict[str, jax.Array]
     norms: ac.ACNorms
     posts: Belief
 
 
-def make_optims(wm_cfg: WorldModelConfig, ac_cfg: ac.ActorCriticConfig) -> dict:
+def make_optims(wm_cfg: WorldModelConfig, ac_cfg: ac.ActorCriticConfig) -> dict[str, optax.GradientTransformation]:
     """One optax optimiser per trained part: the world model, the actor, the critics."""
     ac_opt = lambda eps: make_optimizer(ac_cfg.optimizer, ac_cfg.lr, eps, ac_cfg.clip, ac_cfg.warmup)  # noqa: E731
     return {
@@ -73,7 +73,7 @@ def make_optims(wm_cfg: WorldModelConfig, ac_cfg: ac.ActorCriticConfig) -> dict:
     }
 
 
-def make_init(nets: ac.Nets, optims: dict, wm_cfg: WorldModelConfig) -> Callable:
+def make_init(nets: ac.Nets, optims: dict[str, optax.GradientTransformation], wm_cfg: WorldModelConfig) -> Callable:
     """init(key) -> AgentState: fresh parameters, the slow critics a copy of the critics."""
 
     def init(key) -> AgentState[ac.ACNorms]:
@@ -148,8 +148,8 @@ def compute_grads(nets: ac.Nets, state: AgentState[ac.ACNorms], batch: Step, key
 
 
 def apply_grads(
-    nets: ac.Nets, optims: dict, state: AgentState[ac.ACNorms], g: Grads
-) -> tuple[AgentState[ac.ACNorms], dict]:
+    nets: ac.Nets, optims: dict[str, optax.GradientTransformation], state: AgentState[ac.ACNorms], g: Grads
+) -> tuple[AgentState[ac.ACNorms], dict[str, jax.Array]]:
     """Each part's optimiser step, the slow critics' EMA (when the critics trained), the whole update
     kept only if every loss and gradient is finite. Returns (state, metrics incl. the health ones)."""
     params = state.params

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -392,7 +392,7 @@ class TDMPC2Agent:
     act: Callable
 
 
-def full_params(params: dict) -> dict:
+def full_params(params: dict[str, Any]) -> dict[str, Any]:
     """An AgentState's params {model, policy, target_q} -> the flax variables every Model method takes."""
     return {"params": {**params["model"]["params"], "policy": params["policy"]}}
 
