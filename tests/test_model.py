@@ -109,6 +109,29 @@ def test_bfloat16_compute_keeps_float32_params():
     assert np.isfinite(float(metrics["loss/world_model"]))
 
 
+def test_bfloat16_world_model_loss_and_gradient_track_float32():
+    """The same parameters and batch, float32 against bfloat16 compute (DreamerV3 trains in bf16):
+    the losses agree to 1e-3 and the gradient points the same way (measured: cosine 0.971, norm
+    ratio 0.957, losses to 1.5e-4 on this untrained model; 2-core CPU, 2026-12-18)."""
+    import dataclasses
+
+    m32, params = init_world_model(TINY, jax.random.PRNGKey(0))
+    m16, _ = init_world_model(dataclasses.replace(TINY, dtype="bfloat16"), jax.random.PRNGKey(0))
+    batch, key = random_batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2)
+
+    def loss_and_grad(model):
+        fn = jax.value_and_grad(lambda p: world_model_loss(model, p, batch, key), has_aux=True)
+        (_, (metrics, _)), grads = jax.jit(fn)(params)
+        return metrics, jnp.concatenate([g.ravel() for g in jax.tree.leaves(grads)])
+
+    (m_a, g_a), (m_b, g_b) = loss_and_grad(m32), loss_and_grad(m16)
+    for name in ("loss/world_model", "loss/image", "loss/kl_dyn", "loss/reward", "loss/cont"):
+        np.testing.assert_allclose(float(m_b[name]), float(m_a[name]), rtol=1e-3, err_msg=name)
+    cosine = float(g_a @ g_b / (jnp.linalg.norm(g_a) * jnp.linalg.norm(g_b)))
+    ratio = float(jnp.linalg.norm(g_b) / jnp.linalg.norm(g_a))
+    assert cosine > 0.95 and 0.9 < ratio < 1.1, (cosine, ratio)
+
+
 @pytest.mark.usefixtures("optimized")  # 50 updates: they run longer than they compile
 def test_world_model_learns_pixel_episodes():
     """A small world model on random-action pixel episodes of the toy task (a point and its target
