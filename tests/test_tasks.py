@@ -83,7 +83,9 @@ def test_reward_and_state_obs_match_dm_control(name):
     np.testing.assert_allclose(ours_obs, np.stack(dm_obs), atol=1e-4, rtol=1e-4)
 
 
-@pytest.mark.parametrize("name", ["cartpole_swingup", "pendulum_swingup", "acrobot_swingup"])
+# cheetah_run has contacts, and holds too on MuJoCo Playground's solver settings and contact
+# culling (bench/divergence.py: 5.2e-6 over these 100 steps).
+@pytest.mark.parametrize("name", ["cartpole_swingup", "pendulum_swingup", "acrobot_swingup", "cheetah_run"])
 def test_dynamics_match_dm_control_for_100_agent_steps(name):
     task = tasks.make(name, obs_type="state")
     env = _dm_env(name, seed=3)
