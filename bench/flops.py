@@ -13,11 +13,27 @@ the number to hold against the card's dense matmul peak.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
+import re
 
 import jax
 from jax.extend import core as jex_core
+
+# The RSSM learner's named scopes (elvis_mjx/agents/learner.py, rssm.py, actor_critic.py), most
+# specific first: an op belongs to the first one its scope names.
+LEARNER_PARTS = (
+    "encoder",
+    "observe",
+    "decoder",
+    "world_model",
+    "imagine",
+    "lambda_return",
+    "actor",
+    "critics",
+    "optimizer",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,3 +102,47 @@ def matmul_flops(fn, *args, **kwargs) -> FlopCount:
     closed = jax.make_jaxpr(fn)(*args, **kwargs)
     flops, whiles = _count(closed.jaxpr)
     return FlopCount(flops, whiles)
+
+
+def _part(eqn, parts: tuple[str, ...], outer: tuple[str, bool]) -> tuple[str, bool]:
+    """(part, backward) of an eqn: the first of `parts` its name stack names (a scope appears as
+    `encoder`, `jvp(world_model)` or `transpose(jvp(world_model))`), else the enclosing eqn's; it
+    is backward if a `transpose` is in its stack or around it. Scan bodies carry stacks relative
+    to their scan, hence the enclosing eqn's part."""
+    stack = str(eqn.source_info.name_stack)
+    tokens = set(re.findall(r"\w+", stack))
+    part = next((q for q in parts if q in tokens), outer[0])
+    return part, outer[1] or "transpose" in tokens
+
+
+def _count_parts(jaxpr, parts, outer: tuple[str, bool], scale: float, out: collections.Counter) -> None:
+    for eqn in jaxpr.eqns:
+        where = _part(eqn, parts, outer)
+        label = where[0] + ("/bwd" if where[1] else "")
+        name = eqn.primitive.name
+        if name == "dot_general":
+            out[label] += scale * _dot_flops(eqn)
+        elif name == "conv_general_dilated":
+            out[label] += scale * _conv_flops(eqn)
+        elif name == "scan":
+            _count_parts(eqn.params["jaxpr"].jaxpr, parts, where, scale * eqn.params["length"], out)
+        elif name == "while":
+            _count_parts(eqn.params["body_jaxpr"].jaxpr, parts, where, scale, out)
+        elif name == "cond":  # the most expensive branch, as matmul_flops
+            branches = [collections.Counter() for _ in eqn.params["branches"]]
+            for b, c in zip(eqn.params["branches"], branches, strict=True):
+                _count_parts(b.jaxpr, parts, where, scale, c)
+            out.update(max(branches, key=lambda c: sum(c.values())))
+        else:
+            for sub in _sub_jaxprs(eqn.params):
+                _count_parts(sub, parts, where, scale, out)
+
+
+def flops_by_part(fn, *args, parts: tuple[str, ...] = (), **kwargs) -> dict[str, float]:
+    """matmul_flops of one call split by named scope (`jax.named_scope`): each op counts for the
+    first of `parts` its scope names (most specific first; "PART/bwd" for the backward pass), an op
+    in none of them for its enclosing loop's part, else "other". The parts sum to matmul_flops."""
+    closed = jax.make_jaxpr(fn)(*args, **kwargs)
+    out: collections.Counter = collections.Counter()
+    _count_parts(closed.jaxpr, tuple(parts), ("other", False), 1.0, out)
+    return dict(out)

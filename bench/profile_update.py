@@ -33,20 +33,9 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 import jax  # noqa: E402
 
+from bench.flops import LEARNER_PARTS as PARTS  # noqa: E402
 from bench.model import update_scan  # noqa: E402
 
-# The learner's named scopes, most specific first: an op belongs to the first one its op_name holds.
-PARTS = (
-    "encoder",
-    "observe",
-    "decoder",
-    "world_model",
-    "imagine",
-    "lambda_return",
-    "actor",
-    "critics",
-    "optimizer",
-)
 _INSTR = re.compile(r"^\s*(?:ROOT )?%?([\w.\-]+) = .*?(?:calls=%?([\w.\-]+))?.*?op_name=\"([^\"]*)\"")
 
 

@@ -60,3 +60,34 @@ def test_while_loops_are_flagged():
     f = lambda x: jax.lax.while_loop(lambda c: c[1] < 10, lambda c: (c[0] @ c[0], c[1] + 1), (x, 0))[0]
     count = matmul_flops(f, jnp.ones((8, 8)))
     assert count.while_loops == 1 and count.flops == 2 * 8 * 8 * 8
+
+
+def test_flops_split_by_named_scope_forward_and_backward():
+    from bench.flops import flops_by_part
+
+    def f(w, x):  # x [2, 4], w [4, 4]
+        with jax.named_scope("world_model"):
+            with jax.named_scope("encoder"):
+                h = jnp.tanh(x @ w)
+            with jax.named_scope("observe"):
+                h = jax.lax.scan(lambda c, _: (jnp.tanh(c @ w), None), h, None, length=3)[0]
+        with jax.named_scope("critics"):
+            return jnp.sum(h @ w)
+
+    one = 2 * 2 * 4 * 4  # one [2, 4] @ [4, 4]
+    w, x = jnp.ones((4, 4)), jnp.ones((2, 4))
+    parts = ("encoder", "observe", "world_model", "critics")
+    assert flops_by_part(f, w, x, parts=parts) == {"encoder": one, "observe": 3 * one, "critics": one}
+    grads = jax.grad(f, argnums=(0, 1))
+    got = flops_by_part(grads, w, x, parts=parts)
+    # Backward: two products per forward one (w.r.t. both operands); the encoder's input x is
+    # an argument too, so all four matmuls have both.
+    assert got == {
+        "encoder": one,
+        "observe": 3 * one,
+        "critics": one,
+        "encoder/bwd": 2 * one,
+        "observe/bwd": 3 * 2 * one,
+        "critics/bwd": 2 * one,
+    }
+    assert sum(got.values()) == matmul_flops(grads, w, x).flops
