@@ -163,7 +163,8 @@ class Task:
     # (max_contact_points, max_geom_pairs) of the same MJCF, MJX's contact culling: per collision
     # function, only the max_geom_pairs closest geom pairs are tested and the max_contact_points
     # deepest contacts kept (mujoco/mjx/_src/collision_driver.py). Cheetah's 35 candidate contacts
-    # become 6, which makes the constraint system ~6x smaller. None: no culling (Playground sets none).
+    # become 6, which makes the constraint system ~6x smaller. None: no culling. Only where culled and
+    # unculled step alike (tests/test_tasks.py): Playground's walker and hopper values do not.
     playground_contacts: tuple[int, int] | None = None
 
     def __init__(self, config: TaskConfig | None = None):

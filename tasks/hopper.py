@@ -14,7 +14,6 @@ _HOP_SPEED = 2.0
 class Hopper(Task):
     domain = "hopper"
     playground_solver = (4, 10)
-    playground_contacts = (6, 2)
     control_timestep = 0.02
     hopping = False
 

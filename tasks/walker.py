@@ -13,7 +13,6 @@ _STAND_HEIGHT = 1.2
 class Walker(Task):
     domain = "walker"
     playground_solver = (2, 5)
-    playground_contacts = (4, 4)
     control_timestep = 0.025
     move_speed = 0.0
 

@@ -104,11 +104,16 @@ def test_dynamics_match_dm_control_for_100_agent_steps(name):
     assert worst < 1e-3, f"qpos diverged by {worst}"
 
 
-@pytest.mark.parametrize("name", ["cheetah_run", "walker_walk", "hopper_hop"])
+CULLED = [n for n in tasks.DMC_TASKS if tasks._lookup(n).playground_contacts is not None]
+
+
+@pytest.mark.parametrize("name", CULLED)
 def test_contact_culling_drops_only_contacts_that_do_not_act(name):
     """Playground's contact culling (Task.playground_contacts) keeps a few of the candidate contacts.
     From the same resets (which land the bodies on the floor) and the same random actions, the culled
-    and the unculled model step to the same states: every culled contact was out of reach."""
+    and the unculled model step to the same states: every culled contact was out of reach. (Walker's
+    and hopper's Playground culling fails this: walker_walk's states are 6.4e-3 apart after two agent
+    steps, so those tasks keep every contact.)"""
     culled = tasks.make(name, obs_type="state")
     whole = type("Unculled", (type(culled),), {"playground_contacts": None})(culled.config)
 
