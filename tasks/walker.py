@@ -12,7 +12,10 @@ _STAND_HEIGHT = 1.2
 
 class Walker(Task):
     domain = "walker"
-    playground_solver = (2, 5)
+    # Playground's walker solver (2 iterations, 5 line-search) changes the task: with it the random
+    # policy earns 168.0 ± 35.5 on walker_stand against dm_control's 134.6 ± 16.8 (100 episodes,
+    # bench/divergence.py --episodes 100, 2026-12-18). So the walker keeps dm_control's solver.
+    playground_solver = None
     control_timestep = 0.025
     move_speed = 0.0
 
