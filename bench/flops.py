@@ -68,40 +68,12 @@ def _conv_flops(eqn) -> float:
     return 2.0 * math.prod(out) * per_output
 
 
-def _count(jaxpr) -> tuple[float, int]:
-    total, whiles = 0.0, 0
-    for eqn in jaxpr.eqns:
-        name = eqn.primitive.name
-        if name == "dot_general":
-            total += _dot_flops(eqn)
-        elif name == "conv_general_dilated":
-            total += _conv_flops(eqn)
-        elif name == "scan":
-            f, w = _count(eqn.params["jaxpr"].jaxpr)
-            total += eqn.params["length"] * f
-            whiles += w
-        elif name == "while":
-            f, w = _count(eqn.params["body_jaxpr"].jaxpr)
-            c, wc = _count(eqn.params["cond_jaxpr"].jaxpr)
-            total += f + c
-            whiles += 1 + w + wc
-        elif name == "cond":
-            counts = [_count(b.jaxpr) for b in eqn.params["branches"]]
-            total += max(c[0] for c in counts)
-            whiles += max(c[1] for c in counts)
-        else:
-            for sub in _sub_jaxprs(eqn.params):
-                f, w = _count(sub)
-                total += f
-                whiles += w
-    return total, whiles
-
-
 def matmul_flops(fn, *args, **kwargs) -> FlopCount:
     """Matmul FLOPs of one call of fn(*args, **kwargs) (traced, not run)."""
     closed = jax.make_jaxpr(fn)(*args, **kwargs)
-    flops, whiles = _count(closed.jaxpr)
-    return FlopCount(flops, whiles)
+    out: collections.Counter = collections.Counter()
+    whiles = _count_parts(closed.jaxpr, (), ("other", False), 1.0, out)
+    return FlopCount(sum(out.values()), whiles)
 
 
 def _part(eqn, parts: tuple[str, ...], outer: tuple[str, bool]) -> tuple[str, bool]:
@@ -115,7 +87,10 @@ def _part(eqn, parts: tuple[str, ...], outer: tuple[str, bool]) -> tuple[str, bo
     return part, outer[1] or "transpose" in tokens
 
 
-def _count_parts(jaxpr, parts, outer: tuple[str, bool], scale: float, out: collections.Counter) -> None:
+def _count_parts(jaxpr, parts, outer: tuple[str, bool], scale: float, out: collections.Counter) -> int:
+    """Adds the jaxpr's matmul FLOPs (times `scale`, its loops' trip counts) to `out` by part label;
+    returns the while loops met (their bodies count once: no static trip count)."""
+    whiles = 0
     for eqn in jaxpr.eqns:
         where = _part(eqn, parts, outer)
         label = where[0] + ("/bwd" if where[1] else "")
@@ -125,17 +100,21 @@ def _count_parts(jaxpr, parts, outer: tuple[str, bool], scale: float, out: colle
         elif name == "conv_general_dilated":
             out[label] += scale * _conv_flops(eqn)
         elif name == "scan":
-            _count_parts(eqn.params["jaxpr"].jaxpr, parts, where, scale * eqn.params["length"], out)
+            whiles += _count_parts(eqn.params["jaxpr"].jaxpr, parts, where, scale * eqn.params["length"], out)
         elif name == "while":
-            _count_parts(eqn.params["body_jaxpr"].jaxpr, parts, where, scale, out)
-        elif name == "cond":  # the most expensive branch, as matmul_flops
+            whiles += 1 + _count_parts(eqn.params["body_jaxpr"].jaxpr, parts, where, scale, out)
+            whiles += _count_parts(eqn.params["cond_jaxpr"].jaxpr, parts, where, scale, out)
+        elif name == "cond":  # the most expensive branch
             branches = [collections.Counter() for _ in eqn.params["branches"]]
-            for b, c in zip(eqn.params["branches"], branches, strict=True):
+            w = [
                 _count_parts(b.jaxpr, parts, where, scale, c)
+                for b, c in zip(eqn.params["branches"], branches, strict=True)
+            ]
             out.update(max(branches, key=lambda c: sum(c.values())))
+            whiles += max(w)
         else:
-            for sub in _sub_jaxprs(eqn.params):
-                _count_parts(sub, parts, where, scale, out)
+            whiles += sum(_count_parts(sub, parts, where, scale, out) for sub in _sub_jaxprs(eqn.params))
+    return whiles
 
 
 def flops_by_part(fn, *args, parts: tuple[str, ...] = (), **kwargs) -> dict[str, float]:

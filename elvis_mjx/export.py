@@ -67,7 +67,7 @@ def export_policy(trainer, agent_state, meta: dict[str, object], platforms: tupl
             "observation_shape": list(task.observation_shape),
             "action_size": int(task.action_size),
             "state_leaves": len(leaves0),
-            "images": sorted(jax.eval_shape(step, *specs)[2]),
+            "images": sorted(jax.tree.unflatten(exported.out_tree, exported.out_avals)[2]),
             "platforms": list(targets),
         }
         z.writestr("meta.json", json.dumps(full, indent=2))

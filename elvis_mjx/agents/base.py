@@ -125,6 +125,17 @@ def tree_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
+def nonfinite_parts(grads: dict, losses: dict, parts: tuple[str, ...]) -> Metrics:
+    """train/nonfinite_PART f32 [] for each of `parts`: 1 where that part's loss or gradient holds a
+    non-finite number (any one skips the whole update, `guarded_step`), 0 for a part that did not
+    train in this update (absent from `grads`)."""
+    out = {}
+    for part in parts:
+        bad = ~(tree_finite(grads[part]) & jnp.isfinite(losses[part])) if part in grads else jnp.bool_(False)
+        out[f"train/nonfinite_{part}"] = bad.astype(jnp.float32)
+    return out
+
+
 def guarded_step(state: AgentState, grads, loss, params, opt, norms) -> tuple[AgentState, jax.Array]:
     """The next AgentState from an update's new params/opt/norms, or `state` unchanged (counted in
     `skipped`) if `grads` or `loss` holds a non-finite number. Returns (state, finite bool [])."""

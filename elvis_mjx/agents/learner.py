@@ -26,7 +26,7 @@ from elvis_mjx import actor_critic as ac
 from elvis_mjx import planner as mppi
 from elvis_mjx import returns as rets
 from elvis_mjx.agents import policy
-from elvis_mjx.agents.base import Agent, AgentState, guarded_step, to_uint8, tree_finite
+from elvis_mjx.agents.base import Agent, AgentState, guarded_step, nonfinite_parts, to_uint8
 from elvis_mjx.optim import make_optimizer
 from elvis_mjx.replay import Step
 from elvis_mjx.rssm import (
@@ -163,14 +163,10 @@ def apply_grads(
         new_params["slow_critic"] = jax.tree.map(
             lambda s, c: (1 - rate) * s + rate * c, params["slow_critic"], new_params["critic"]
         )
-    loss = g.loss["wm"] + g.loss["actor"] + g.loss["critic"] if "critic" in g.loss else g.loss["wm"]
-    new_state, finite = guarded_step(state, g.grads, loss, new_params, new_opt, g.norms)
+    new_state, finite = guarded_step(state, g.grads, sum(g.loss.values()), new_params, new_opt, g.norms)
     metrics = dict(g.metrics)
     metrics["train/update_skipped"] = (~finite).astype(jnp.float32)
-    # Which part went non-finite (any of them skips the whole update).
-    for part in ("wm", "actor", "critic"):
-        bad = ~(tree_finite(g.grads[part]) & jnp.isfinite(g.loss[part])) if part in g.grads else jnp.bool_(False)
-        metrics[f"train/nonfinite_{part}"] = bad.astype(jnp.float32)
+    metrics.update(nonfinite_parts(g.grads, g.loss, ("wm", "actor", "critic")))
     metrics["train/grad_norm_wm"] = optax.tree.norm(g.grads["wm"])
     lam = g.norms.lam
     metrics["train/lambda_scale"] = jnp.where(lam.ucb_on, lam.ucb.value, lam.spread.value)

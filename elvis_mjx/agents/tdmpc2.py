@@ -38,7 +38,7 @@ from flax import linen as nn
 from flax import struct
 
 from elvis_mjx import returns as rets
-from elvis_mjx.agents.base import Agent, AgentState, guarded_step, tree_finite
+from elvis_mjx.agents.base import Agent, AgentState, guarded_step, nonfinite_parts
 from elvis_mjx.networks import TwoHot, ensemble
 from elvis_mjx.replay import Step
 
@@ -442,11 +442,9 @@ def make_update(model: Model, optim, pi_optim, cfg: TDMPC2Config) -> Callable:
         new_opt = {"model": new_m_opt, "policy": new_p_opt}
         new_state, finite = guarded_step(state, (grads, p_grads), loss + p_loss, new_params, new_opt, scale)
         metrics = {**metrics, **p_metrics, "train/update_skipped": (~finite).astype(jnp.float32)}
-        # Which part went non-finite (either skips the whole update): the model (encoder, dynamics,
-        # reward and Q heads: "wm") or the policy ("actor").
-        for part, (g, part_loss) in {"wm": (grads, loss), "actor": (p_grads, p_loss)}.items():
-            bad = ~(tree_finite(g) & jnp.isfinite(part_loss))
-            metrics[f"train/nonfinite_{part}"] = bad.astype(jnp.float32)
+        # Which part went non-finite: the model (encoder, dynamics, reward and Q heads: "wm") or the
+        # policy ("actor").
+        metrics.update(nonfinite_parts({"wm": grads, "actor": p_grads}, {"wm": loss, "actor": p_loss}, ("wm", "actor")))
         metrics["train/grad_norm_wm"] = optax.tree.norm(grads)
         return new_state, metrics, None
 
