@@ -9,12 +9,14 @@
 #   bash bench/gpu_learn32.sh start 540    # call 1: start the runs, poll up to 540 s
 #   EXTRA="--time-limit 480 --eval-every 2400" bash bench/gpu_learn32.sh start 560   # a short lease
 #   bash bench/gpu_learn32.sh poll 540     # later calls: poll up to 540 s more (ends early once all stop)
+#   RUNS_FILE=bench/runs_learn32_one.txt EXTRA="--time-limit 500 --eval-every 4000" bash bench/gpu_learn32.sh start 570
+#                                          # ~12 minutes of device time left: ELVIS on cartpole_swingup alone
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT="${OUT:-bench/out}"; export RUNS="${RUNS:-/tmp/learn_runs}"
 case "${1:-}" in
   # EXTRA: flags after the common ones (later flags win), e.g. a shorter --time-limit for a short lease.
-  start) COMMON="$(cat bench/runs_learn32.common) ${EXTRA:-}" bash bench/gpu_runs.sh start bench/runs_learn32.txt || exit ;;
+  start) COMMON="$(cat bench/runs_learn32.common) ${EXTRA:-}" bash bench/gpu_runs.sh start "${RUNS_FILE:-bench/runs_learn32.txt}" || exit ;;
   poll) ;;
   *) echo "usage: bench/gpu_learn32.sh start|poll SECONDS" >&2; exit 2 ;;
 esac

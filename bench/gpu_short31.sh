@@ -4,11 +4,13 @@
 # default preset's 64 x 64 update in float32 and bfloat16 (profile.md: updates/s, by part, top ops),
 # then the same update at --seeds 1 and 4 (seeds_model.txt). Each table is written as it finishes.
 #   bash bench/gpu_short31.sh
+#   LIMITS="40 200 120" bash bench/gpu_short31.sh   # each step's seconds (peak, profile, seeds), for ~10 minutes left
 set -uo pipefail
 cd "$(dirname "$0")/.."
 source bench/gpu_bench.sh
+read -r t_peak t_prof t_seeds <<< "${LIMITS:-40 230 170}"
 git log -1 --format=%h 2>/dev/null | tee -a "$OUT/gpu.txt"
-t 40 python3 bench/peak.py | tee "$OUT/peak.txt"
-PYTHONUNBUFFERED=1 t 230 python3 bench/profile_update.py --preset default --batch 64x64 --dtypes float32 bfloat16 \
+t "$t_peak" python3 bench/peak.py | tee "$OUT/peak.txt"
+PYTHONUNBUFFERED=1 t "$t_prof" python3 bench/profile_update.py --preset default --batch 64x64 --dtypes float32 bfloat16 \
   --updates 5 --out "$OUT" | tee "$OUT/profile.log"
-t 170 python3 bench/model.py --preset default --batch 64x64 --dtypes float32 --seeds 1 4 --updates 5 | tee "$OUT/seeds_model.txt"
+t "$t_seeds" python3 bench/model.py --preset default --batch 64x64 --dtypes float32 --seeds 1 4 --updates 5 | tee "$OUT/seeds_model.txt"

@@ -28,10 +28,10 @@ from elvis_mjx.chunk import seed_axis  # noqa: E402
 from elvis_mjx.config import make_config  # noqa: E402
 
 
-def fake_batch(key, b, t, a):
+def fake_batch(key, b, t, a, size: int = 64):
     k1, k2, k3 = jax.random.split(key, 3)
     return buffer.Step(
-        obs=jax.random.randint(k1, (b, t, 64, 64, 3), 0, 255).astype(jnp.uint8),
+        obs=jax.random.randint(k1, (b, t, size, size, 3), 0, 255).astype(jnp.uint8),
         action=jax.random.uniform(k2, (b, t, a), minval=-1, maxval=1),
         reward=jax.random.uniform(k3, (b, t)),
         cont=jnp.ones((b, t)),
@@ -40,19 +40,28 @@ def fake_batch(key, b, t, a):
 
 
 def update_scan(
-    preset: str, dtype: str, b: int, t: int, updates: int, action_size: int = 6, unroll: int = 1, seeds: int = 1
+    preset: str,
+    dtype: str,
+    b: int,
+    t: int,
+    updates: int,
+    action_size: int = 6,
+    unroll: int = 1,
+    seeds: int = 1,
+    image_size: int = 64,
 ):
     """(agent, state, batch, run): the preset's learner at batch b x t, its initial state (with a
     leading seed axis when seeds > 1), a fake batch, and run(state, key) -> the state after
     `updates` updates in one `lax.scan` (not jitted). With seeds > 1 the learners update at once,
-    vmapped as train.py --seeds runs them, each on the same batch (which costs what its own would)."""
+    vmapped as train.py --seeds runs them, each on the same batch (which costs what its own would).
+    Frames are image_size x image_size (the benchmarks' 64; the CPU tests' 32)."""
     cfg = make_config(preset, {"wm.dtype": dtype, "train.batch_size": b, "train.seq_len": t, "wm.unroll": unroll})
-    wm, ac, _ = configs(cfg, action_size, 500)
+    wm, ac, _ = configs(cfg, action_size, 500, image_size)
     agent = make_learner(wm, ac)
     per_seed = seed_axis(seeds)
     init_keys = jax.random.split(jax.random.PRNGKey(0), seeds) if seeds > 1 else jax.random.PRNGKey(0)
     state = jax.jit(per_seed(agent.init))(init_keys)
-    batch = fake_batch(jax.random.PRNGKey(1), b, t, action_size)
+    batch = fake_batch(jax.random.PRNGKey(1), b, t, action_size, image_size)
     update = per_seed(lambda s, k: agent.update(s, batch, k)[0])
 
     def run(state, key):

@@ -81,8 +81,10 @@ def attribute(events: list[dict], names: dict[str, str]) -> tuple[dict, dict, fl
     return dict(by_part), by_op, unmatched
 
 
-def profile(preset: str, dtype: str, b: int, t: int, updates: int, top: int, action_size: int = 6):
-    _, state, _, run = update_scan(preset, dtype, b, t, updates, action_size)
+def profile(
+    preset: str, dtype: str, b: int, t: int, updates: int, top: int, action_size: int = 6, image_size: int = 64
+):
+    _, state, _, run = update_scan(preset, dtype, b, t, updates, action_size, image_size=image_size)
     t0 = time.perf_counter()
     compiled = jax.jit(run).lower(state, jax.random.PRNGKey(2)).compile()
     compile_s = time.perf_counter() - t0
@@ -139,13 +141,14 @@ def main(argv=None):
     p.add_argument("--dtypes", nargs="+", default=["float32"])
     p.add_argument("--updates", type=int, default=5)
     p.add_argument("--top", type=int, default=15)
+    p.add_argument("--image-size", type=int, default=64, help="frame side (the CPU tests train on 32)")
     p.add_argument("--out", default="", help="folder for profile.md and profile.json")
     a = p.parse_args(argv)
     results = []
     for dtype in a.dtypes:
         for bt in a.batch:
             b, t = map(int, bt.split("x"))
-            r = profile(a.preset, dtype, b, t, a.updates, a.top)
+            r = profile(a.preset, dtype, b, t, a.updates, a.top, image_size=a.image_size)
             print(markdown(r) + "\n", flush=True)
             results.append(r)
             if a.out:  # after each profile: a call cut short keeps the ones done
