@@ -5,6 +5,7 @@ against the same maps written as patches and one matmul.
 
     python bench/conv_cpu.py                           # the learning test's sizes: 256 frames of 32 x 32, depth 8
     python bench/conv_cpu.py --frames 64 --size 64 --depth 16
+    python bench/conv_cpu.py --in-scan                 # one kernel gradient: a call, in a lax.scan, unrolled
 
 Both forms are checked against each other first (to 1e-4). "fwd" is the map alone, "fwd+bwd" the map
 and its vector-Jacobian product for the input and the kernel, as an update needs them. The matmul
@@ -70,12 +71,31 @@ def fwd_bwd(fn):
     return both
 
 
+def in_scan(frames: int, size: int, depth: int, trips: int = 10) -> None:
+    """The kernel gradient of the second encoder convolution, per trip: jitted alone, as the body of a
+    `lax.scan` of `trips` (as bench/model.py and `--train.update-placement scan` run updates), and that
+    scan unrolled. On XLA:CPU the rolled loop is the slow one (jax-ml/jax#12868)."""
+    x = jax.random.normal(jax.random.PRNGKey(0), (frames, size // 2, size // 2, depth))
+    k = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (4, 4, depth, 2 * depth))
+    grad_k = jax.grad(lambda k: jnp.sum(jnp.sin(conv_lax(x, k))))
+
+    def steps(unroll: int):
+        return lambda k: lax.scan(lambda c, _: (c - 1e-3 * grad_k(c), None), k, None, length=trips, unroll=unroll)[0]
+
+    print(f"kernel gradient, {frames} x {size // 2} x {size // 2} x {depth} -> {2 * depth} channels, ms per trip:")
+    print(f"  jitted alone {ms(grad_k, k):.1f}; in a scan {ms(steps(1), k, reps=1) / trips:.1f}; ", end="")
+    print(f"the scan unrolled {ms(steps(trips), k, reps=1) / trips:.1f}")
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--frames", type=int, default=256, help="images per call (batch x sequence)")
     p.add_argument("--size", type=int, default=32, help="image side")
     p.add_argument("--depth", type=int, default=8, help="the first layer's channels (wm.depth)")
+    p.add_argument("--in-scan", action="store_true", help="time one kernel gradient in and out of a lax.scan")
     a = p.parse_args()
+    if a.in_scan:
+        return in_scan(a.frames, a.size, a.depth)
     chans = [3, a.depth, 2 * a.depth, 4 * a.depth, 8 * a.depth]
     keys = jax.random.split(jax.random.PRNGKey(0), 4)
     print(f"{a.frames} frames of {a.size} x {a.size}, depth {a.depth}, on {jax.devices()[0].platform}; ms per call")
