@@ -7,22 +7,28 @@ against the same maps written as patches and one matmul.
     python bench/conv_cpu.py --frames 64 --size 64 --depth 16
     python bench/conv_cpu.py --in-scan                 # one kernel gradient: a call, in a lax.scan, unrolled
 
-Both forms are checked against each other first (to 1e-4). "fwd" is the map alone, "fwd+bwd" the map
-and its vector-Jacobian product for the input and the kernel, as an update needs them. The matmul
-forms: the convolution gathers its 16 taps as strided slices and multiplies once; the transposed one
-is that convolution's linear transpose (flax's ConvTranspose, `transpose_kernel=False`, equals the
-transpose of a stride-2 convolution with the kernel flipped and its in/out axes swapped).
+Both forms are checked against each other first (to 1e-4); each time is the best of 5 calls. "fwd"
+is the map alone, "fwd+bwd" the map and its vector-Jacobian product for the input and the kernel, as
+an update needs them. The matmul forms: the convolution gathers its 16 taps as strided slices and
+multiplies once; the transposed one is that convolution's linear transpose (flax's ConvTranspose,
+`transpose_kernel=False`, equals the transpose of a stride-2 convolution with the kernel flipped and
+its in/out axes swapped).
 """
 
 from __future__ import annotations
 
 import argparse
-import time
+import pathlib
+import sys
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-from jax import lax
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from jax import lax  # noqa: E402
+
+from bench.common import timed  # noqa: E402
 
 DIMS = ("NHWC", "HWIO", "NHWC")
 
@@ -53,14 +59,9 @@ def conv_transpose_matmul(x, k):
     return jax.linear_transpose(lambda y: conv_matmul(y, flipped), out)(x)[0]
 
 
-def ms(f, *args, reps: int = 5) -> float:
-    f = jax.jit(f)
-    jax.block_until_ready(f(*args))
-    t = time.perf_counter()
-    for _ in range(reps):
-        r = f(*args)
-    jax.block_until_ready(r)
-    return 1000 * (time.perf_counter() - t) / reps
+def ms(f, *args, repeats: int = 5) -> float:
+    """The best of `repeats` calls of jitted `f`, after compiling, in milliseconds."""
+    return 1000 * timed(jax.jit(f), *args, repeats=repeats)[1]
 
 
 def fwd_bwd(fn):
@@ -83,8 +84,8 @@ def in_scan(frames: int, size: int, depth: int, trips: int = 10) -> None:
         return lambda k: lax.scan(lambda c, _: (c - 1e-3 * grad_k(c), None), k, None, length=trips, unroll=unroll)[0]
 
     print(f"kernel gradient, {frames} x {size // 2} x {size // 2} x {depth} -> {2 * depth} channels, ms per trip:")
-    print(f"  jitted alone {ms(grad_k, k):.1f}; in a scan {ms(steps(1), k, reps=1) / trips:.1f}; ", end="")
-    print(f"the scan unrolled {ms(steps(trips), k, reps=1) / trips:.1f}")
+    print(f"  jitted alone {ms(grad_k, k):.1f}; in a scan {ms(steps(1), k, repeats=1) / trips:.1f}; ", end="")
+    print(f"the scan unrolled {ms(steps(trips), k, repeats=1) / trips:.1f}")
 
 
 def main():
@@ -109,14 +110,14 @@ def main():
         kt = 0.1 * jax.random.normal(keys[3], (4, 4, f, c))
         np.testing.assert_allclose(conv_matmul(x, k), conv_lax(x, k), rtol=1e-4, atol=1e-4)
         np.testing.assert_allclose(conv_transpose_matmul(xt, kt), conv_transpose_lax(xt, kt), rtol=1e-4, atol=1e-4)
-        for name, ref, mine, args in (
-            (f"conv {h}->{h // 2}, {c}->{f}", conv_lax, conv_matmul, (x, k)),
-            (f"transposed {h // 2}->{h}, {f}->{c}", conv_transpose_lax, conv_transpose_matmul, (xt, kt)),
+        for layer, shape, ref, mine, args in (
+            ("conv", f"{h}->{h // 2}, {c}->{f}", conv_lax, conv_matmul, (x, k)),
+            ("transposed", f"{h // 2}->{h}, {f}->{c}", conv_transpose_lax, conv_transpose_matmul, (xt, kt)),
         ):
             g = jnp.cos(ref(*args))
             row = [ms(ref, *args), ms(fwd_bwd(ref), *args, g), ms(mine, *args), ms(fwd_bwd(mine), *args, g)]
             totals += row
-            print(f"| {name.split(' ')[0]} | {name.split(' ', 1)[1]} | " + " | ".join(f"{v:.1f}" for v in row) + " |")
+            print(f"| {layer} | {shape} | " + " | ".join(f"{v:.1f}" for v in row) + " |")
         h //= 2
     print("| all 8 | | " + " | ".join(f"{v:.1f}" for v in totals) + " |")
 

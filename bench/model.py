@@ -74,10 +74,18 @@ def update_scan(
 
 
 def measure(
-    preset: str, dtype: str, b: int, t: int, updates: int, action_size: int = 6, unroll: int = 1, seeds: int = 1
+    preset: str,
+    dtype: str,
+    b: int,
+    t: int,
+    updates: int,
+    action_size: int = 6,
+    unroll: int = 1,
+    seeds: int = 1,
+    image_size: int = 64,
 ):
     """One row of the table; updates/s are per seed."""
-    agent, state, batch, scan = update_scan(preset, dtype, b, t, updates, action_size, unroll, seeds)
+    agent, state, batch, scan = update_scan(preset, dtype, b, t, updates, action_size, unroll, seeds, image_size)
     c, sec, _ = timed(jax.jit(lambda s, k: scan(s, k).updates), state, jax.random.PRNGKey(2))
     one = jax.tree.map(lambda x: x[0], state) if seeds > 1 else state
     flops = matmul_flops(agent.update, one, batch, jax.random.PRNGKey(0)).flops
@@ -106,6 +114,7 @@ def main():
     p.add_argument("--updates", type=int, default=20)
     p.add_argument("--unroll", nargs="*", type=int, default=[1], help="scan unroll factors to compare")
     p.add_argument("--seeds", nargs="*", type=int, default=[1], help="learners updated at once (vmapped)")
+    p.add_argument("--image-size", type=int, default=64, help="frame side (the CPU tests train on 32)")
     a = p.parse_args()
     rows = []
     for shape in a.batch:
@@ -113,7 +122,7 @@ def main():
         for dt in a.dtypes:
             for u in a.unroll:
                 for n in a.seeds:
-                    rows.append(measure(a.preset, dt, b, t, a.updates, unroll=u, seeds=n))
+                    rows.append(measure(a.preset, dt, b, t, a.updates, unroll=u, seeds=n, image_size=a.image_size))
                     print(rows[-1], flush=True)
     header = [
         "preset",
