@@ -41,6 +41,10 @@ PY
 
 case "${1:-}" in
   start)
+    # Each run's share of the card's memory: without a cap, two default-preset runs grew to 68 GB of an
+    # H100's 80 and the third died out of memory in its first chunk (2026-12-22).
+    n=$(grep -cvE '^\s*(#|$)' "$2")
+    export XLA_PYTHON_CLIENT_MEM_FRACTION="${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python3 -c "print(round(0.9 / $n, 2))")}"
     while read -r name rest; do
       [ -z "$name" ] || [[ "$name" == \#* ]] && continue
       dir=.

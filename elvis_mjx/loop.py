@@ -20,6 +20,7 @@ The loop knows agents only through their contract (`agents.base.Agent`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 
 import jax
@@ -99,9 +100,28 @@ def seed_keys(seed: int, seeds: int) -> jax.Array:
     return jnp.stack([jax.random.PRNGKey(seed + i) for i in range(seeds)])
 
 
+# Config fields that only the driver (train.py) reads: no program depends on them.
+DRIVER_FIELDS = (
+    "steps", "seed", "logdir", "resume", "time_limit", "eval_every", "checkpoint_every", "keep_checkpoints",
+    "checkpoint_replay", "video", "rollouts", "tensorboard", "progress",
+)  # fmt: skip
+
+
 def make_trainer(cfg: Config, devices=None) -> Trainer:
-    devices = devices or jax.local_devices()
-    mesh = make_mesh(devices, cfg.num_envs)
+    """The run's Trainer. Runs in one process whose configs differ only in DRIVER_FIELDS share one
+    (the last 8 kept): a second run, a resume or an evaluation there reuses the first one's traced
+    and compiled programs instead of building them again (~25 s on a 2-core CPU for the tiny preset).
+    A jitted function keeps the programs it compiled whatever XLA's settings are later, so the
+    setting that changes them here (`jax_disable_most_optimizations`) is part of the key."""
+    programs = cfg.replace(**{f: getattr(Config, f) for f in DRIVER_FIELDS})
+    devices = tuple(devices or jax.local_devices())
+    shared = _make_trainer(programs, devices, jax.config.read("jax_disable_most_optimizations"))
+    return dataclasses.replace(shared, cfg=cfg)
+
+
+@functools.lru_cache(maxsize=8)
+def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
+    mesh = make_mesh(list(devices), cfg.num_envs)
     task = make_task(cfg)
     if task.config.obs_type != "pixels":
         raise ValueError("training needs pixel observations")

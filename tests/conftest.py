@@ -4,14 +4,24 @@ import os
 # parity tests) uses OSMesa when there is no display.
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
-# Most of the suite's time is XLA compiling programs that then run a few times: with most of its
-# optimisations off it compiles about a third faster (an MJX step: 50 -> 34 s) and runs slower.
-# Subprocesses inherit it. The tests that run long programs ask for them back (`optimized`).
+# Most of the suite's time is XLA:CPU compiling programs that then run a few times, so the suite
+# compiles for speed of compiling (docs/BENCHMARKS.md, "The test suite's time"):
+# - XLA's classic fusion codegen, not its newer fusion emitters: one update compiles in ~10 s, not
+#   ~18, and runs as fast;
+# - most optimisations off (LLVM at -O0): an MJX step compiles in 34 s, not 50; code runs ~5x slower.
+#   Tests whose programs run long ask for them back (`optimized`): LLVM at -O1 without its expensive
+#   passes (the XLA_FLAGS below), which runs within ~1.3x of the default -O2 and compiles faster.
+# Subprocesses inherit both. The learning tests run train.py with LLVM at its default -O2.
+CODEGEN_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=true --xla_cpu_use_fusion_emitters=false"
+os.environ.setdefault(
+    "XLA_FLAGS", CODEGEN_XLA_FLAGS + " --xla_backend_optimization_level=1 --xla_llvm_disable_expensive_passes=true"
+)
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
+
+OPTIMIZED = {"JAX_DISABLE_MOST_OPTIMIZATIONS": "0"}
 
 
 def has_gpu() -> bool:
@@ -24,7 +34,7 @@ def has_gpu() -> bool:
 # Tests that read the shared TINY run, or run the TINY config again in a subprocess, go to one
 # pytest-xdist worker (`--dist loadgroup`, scripts/test.sh): the run is built once, and the
 # subprocesses hit the compilation cache it filled.
-TINY_RUN_GROUP = ("test_sigterm_checkpoints_at_the_chunk_boundary_and_resumes", "test_kill_resume_soak")
+TINY_RUN_GROUP = ("test_sigterm_checkpoints_at_the_chunk_boundary_and_resumes",)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -41,7 +51,8 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture
 def optimized():
-    """XLA's optimisations on again, for a test whose program runs long enough to pay for them."""
+    """XLA's optimisations on again (at the suite's -O1), for a test whose programs run long enough
+    to pay for them. A subprocess of such a test gets them with `OPTIMIZED` in its environment."""
     before = jax.config.read("jax_disable_most_optimizations")
     jax.config.update("jax_disable_most_optimizations", False)
     yield

@@ -5,20 +5,25 @@ The settings are the test's own, small but learning-sized: the tiny preset's net
 update per loop step of 4 envs (replay ratio 64), learning rates of 1e-3 (world model) and 3e-4
 (actor and critics) without warm-up, so that the world model localises the two blobs within ~600
 updates (docs/RESULTS.md, "Learning on the toy task"). The margin over the random policy is set
-from measured seeds (same place); the actor must also still explore at the end. A test run takes
-~4-5 minutes on 2 CPU cores with XLA's optimisations on.
+from measured seeds (same place); the actor must also still explore at the end. A run is train.py
+in a process of its own, with XLA's optimisations on at their default level (its 900 updates run
+longer than they compile): ~4-5 minutes on 2 CPU cores.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import pathlib
+import subprocess
 import sys
 
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from tests.conftest import CODEGEN_XLA_FLAGS  # noqa: E402
 
 # Uniform random actions on toy_reach, 50-step episodes: 66.5 +- 13.7 per episode
 # (bench/random_baseline.py --task toy_reach --episode-length 50); doing nothing earns 67.5.
@@ -51,9 +56,15 @@ LEARN = [
 def learn(agent: str, logdir: pathlib.Path, seed: int = 0) -> tuple[float, float]:
     """(final eval return, the actor's std over the last chunk's updates) of a LEARN run of `agent`
     (also what the note's mutation runs measure)."""
-    import train
-
-    assert train.main([*LEARN, f"--agent={agent}", f"--seed={seed}", f"--logdir={logdir}"]) == 0
+    env = dict(os.environ, XLA_FLAGS=CODEGEN_XLA_FLAGS, JAX_DISABLE_MOST_OPTIMIZATIONS="0", PYTHONPATH=str(ROOT))
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), *LEARN, f"--agent={agent}", f"--seed={seed}", f"--logdir={logdir}"],
+        env=env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
     rows = [json.loads(line) for line in (logdir / "metrics.jsonl").read_text().splitlines()]
     trained = [r for r in rows if r.get("train/update_phases", 0) > 0]
     return [r["eval/return_mean"] for r in rows if "eval/return_mean" in r][-1], trained[-1]["train/actor_std"]
@@ -61,7 +72,7 @@ def learn(agent: str, logdir: pathlib.Path, seed: int = 0) -> tuple[float, float
 
 @pytest.mark.slow
 @pytest.mark.parametrize("agent", ["elvis", "dreamerv3"])
-def test_agent_learns_toy_reach_from_pixels(agent, tmp_path, optimized):
+def test_agent_learns_toy_reach_from_pixels(agent, tmp_path):
     ret, std = learn(agent, tmp_path / agent)
     assert ret > RANDOM_RETURN + MARGIN, f"{agent} scored {ret:.1f}; random policy {RANDOM_RETURN}, needs > +{MARGIN}"
     # ... and still explores: a biased score collapses the actor's std under the positive mean

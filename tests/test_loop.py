@@ -259,7 +259,7 @@ def test_envs_not_divisible_by_the_devices_exit_2(tmp_path, capsys, monkeypatch)
 
 
 def test_two_forced_cpu_devices(cache_env, tmp_path):
-    env = dict(cache_env, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    env = dict(cache_env, XLA_FLAGS=cache_env["XLA_FLAGS"] + " --xla_force_host_platform_device_count=2")
     r = _cli([f"--logdir={tmp_path / 'two'}", "--steps=100", "--video=false"], env)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "on 2 cpu device(s)" in r.stdout

@@ -169,7 +169,8 @@ def test_steps_that_are_not_whole_chunks_are_said_at_the_start(tmp_path, capsys)
 
 # ---------------------------------------------------------------- a kill/resume soak
 SOAK = ["--steps=1000", "--checkpoint-every=100", "--eval-every=200"]
-# The process kills itself (SIGKILL: no handler runs) at the N-th call of one of these, in this run:
+# The process kills itself (SIGKILL: no handler runs) at the N-th call of one of these, in this run
+# (SOAK_KILL=KIND:N; a KIND not named here runs train.py untouched):
 HOOKS = (
     "import os, signal, sys\n"
     "kind, n = os.environ['SOAK_KILL'].split(':'); n = int(n); calls = [0]\n"
@@ -201,19 +202,32 @@ HOOKS = (
 )
 
 
-def test_kill_resume_soak_ends_as_the_uninterrupted_run(cache_env, tmp_path, capsys):
+def test_kill_resume_soak_ends_as_the_uninterrupted_run(cache_env, tmp_path):
     """Five SIGKILLs at seeded random moments (inside a chunk, inside an evaluation, before a
     checkpoint's arrays, between its arrays and its manifest), each followed by --resume: the run
-    ends with the uninterrupted run's metrics rows (each step once), eval returns and final state."""
+    ends with the uninterrupted run's metrics rows (each step once), eval returns and final state.
+    Every run is a process of its own with XLA's optimisations on (seven runs of the same programs:
+    they run longer than they compile). None runs in this one, whose eager ops may have compiled at
+    the suite's other setting and round differently."""
     import train
     from elvis_mjx.loop import make_trainer
     from elvis_mjx.outputs import read_metrics
-    from tests.conftest import TINY
+    from tests.conftest import OPTIMIZED, TINY
     from tests.test_loop import _learning_rows
 
+    def soak(logdir, kill="none:0", resume=()):
+        return subprocess.run(
+            [sys.executable, "-c", HOOKS, *TINY, f"--logdir={logdir}", *SOAK, *resume],
+            env=dict(cache_env, **OPTIMIZED, SOAK_KILL=kill),
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+
     ref = tmp_path / "ref"
-    rc, _, err = _main([f"--logdir={ref}", *SOAK], capsys)
-    assert rc == 0, err[-2000:]
+    r = soak(ref)
+    assert r.returncode == 0, r.stderr[-2000:]
     rng = np.random.default_rng(0)
     # Each moment comes after the segment's first checkpoint, so that every resume has one to start from.
     moments = [("chunk", 2), ("eval", 1), ("save", 2), ("manifest", 2), ("chunk", 3)]
@@ -222,18 +236,11 @@ def test_kill_resume_soak_ends_as_the_uninterrupted_run(cache_env, tmp_path, cap
     kills = 0
     for i, (kind, n) in enumerate(moments):
         resume = ["--resume"] if (run / "checkpoints").is_dir() and any((run / "checkpoints").iterdir()) else []
-        r = subprocess.run(
-            [sys.executable, "-c", HOOKS, *TINY, f"--logdir={run}", *SOAK, *resume],
-            env=dict(cache_env, SOAK_KILL=f"{kind}:{n}"),
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=600,
-        )
+        r = soak(run, f"{kind}:{n}", resume)
         assert r.returncode in (-signal.SIGKILL, 0), (i, kind, r.stderr[-2000:])
         kills += r.returncode == -signal.SIGKILL
-    rc, out, err = _main([f"--logdir={run}", "--resume", *SOAK], capsys)
-    assert rc == 0, err[-2000:]
+    r = soak(run, resume=["--resume"])
+    assert r.returncode == 0, r.stderr[-2000:]
     assert _learning_rows(run) == _learning_rows(ref)
     rows = read_metrics(run / "metrics.jsonl")
     chunk_steps = [r["step"] for r in rows if "train/update_phases" in r]
@@ -269,6 +276,7 @@ def _rss_mib() -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
+@pytest.mark.usefixtures("optimized")  # 200 chunks
 def test_host_memory_stays_flat_over_200_chunks(tmp_path):
     """200 chunks of the loop as train.py runs them (the jitted chunk, its host updates, a metrics
     row each): the resident memory after chunk 200 is within 64 MiB of that after chunk 20, when
