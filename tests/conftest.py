@@ -5,12 +5,14 @@ import os
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # Most of the suite's time is XLA:CPU compiling programs that then run a few times, so the suite
-# compiles for speed of compiling (docs/BENCHMARKS.md, "The test suite's time"):
-# - XLA's classic fusion codegen, not its newer fusion emitters: one update compiles in ~10 s, not
-#   ~18, and runs as fast;
-# - most optimisations off (LLVM at -O0): an MJX step compiles in 34 s, not 50; code runs ~5x slower.
-#   Tests whose programs run long ask for them back (`optimized`): LLVM at -O1 without its expensive
-#   passes (the XLA_FLAGS below), which runs within ~1.3x of the default -O2 and compiles faster.
+# compiles for speed of compiling (`python bench/xla_cpu_levels.py`; docs/BENCHMARKS.md, "The test
+# suite's time"):
+# - XLA's classic fusion codegen, not its newer fusion emitters: the tiny update compiles in 13 s,
+#   not 17.5, and runs as fast;
+# - most optimisations off (LLVM at -O0): an MJX step compiles in 34 s, not 50; code runs ~5x slower
+#   than at -O2. Tests whose programs run long ask for them back (`optimized`): LLVM at -O1 without
+#   its expensive passes (the XLA_FLAGS below), which compiles about as fast as -O0 and runs
+#   1.2-1.4x slower than -O2.
 # Subprocesses inherit both. The learning tests run train.py with LLVM at its default -O2.
 CODEGEN_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=true --xla_cpu_use_fusion_emitters=false"
 os.environ.setdefault(
