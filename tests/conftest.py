@@ -11,8 +11,8 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 #   not 17.5, and runs as fast;
 # - most optimisations off (LLVM at -O0): an MJX step compiles in 34 s, not 50; code runs ~5x slower
 #   than at -O2. Tests whose programs run long ask for them back (`optimized`): LLVM at -O1 without
-#   its expensive passes (the XLA_FLAGS below), which compiles about as fast as -O0 and runs
-#   1.2-1.4x slower than -O2.
+#   its expensive passes (the XLA_FLAGS below), which compiles faster than -O2 (the tiny update in
+#   18 s, not 24-30) and runs 1.2-1.4x slower.
 # Subprocesses inherit both. The learning tests run train.py with LLVM at its default -O2.
 CODEGEN_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=true --xla_cpu_use_fusion_emitters=false"
 os.environ.setdefault(
