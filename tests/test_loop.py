@@ -350,3 +350,25 @@ def test_metrics_lines_are_strict_json_and_imports_print_nothing(tmp_path, cache
         [sys.executable, "-c", "import tasks, elvis_mjx.loop"], env=cache_env, capture_output=True, text=True, cwd=ROOT
     )
     assert out.returncode == 0 and out.stdout == "", out.stdout
+
+
+def test_configs_that_differ_only_in_driver_fields_share_one_trainer(tmp_path):
+    """make_trainer's per-process sharing: the same programs for a different logdir, seed or step
+    count (each Trainer keeps its own config); new ones for a program setting or XLA setting."""
+    import dataclasses
+
+    from elvis_mjx.config import Config
+    from elvis_mjx.loop import DRIVER_FIELDS, make_trainer
+
+    assert set(DRIVER_FIELDS) <= {f.name for f in dataclasses.fields(Config)}
+    base = make_config("tiny", {"env.image_size": IMAGE}, task=TASK, num_envs=4, logdir=str(tmp_path / "a"))
+    a = make_trainer(base)
+    b = make_trainer(base.replace(logdir=str(tmp_path / "b"), seed=3, steps=500, eval_every=100))
+    assert b.run_chunk is a.run_chunk and b.init is a.init and b.cfg.logdir.endswith("b") and b.cfg.seed == 3
+    assert make_trainer(base.replace(num_envs=8)).init is not a.init
+    before = jax.config.read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", not before)
+    try:
+        assert make_trainer(base).init is not a.init
+    finally:
+        jax.config.update("jax_disable_most_optimizations", before)
