@@ -78,7 +78,9 @@ def main(argv=None) -> int:
         cmd = [sys.executable, __file__, "--child", f"--config={args.config}", f"--updates={args.updates}"]
         out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
         r = json.loads(out.strip().splitlines()[-1])
-        print(f"| {name} | {r['init_compile_s']:.1f} | {r['update_compile_s']:.1f} | {r['update_ms']:.0f} |", flush=True)
+        print(
+            f"| {name} | {r['init_compile_s']:.1f} | {r['update_compile_s']:.1f} | {r['update_ms']:.0f} |", flush=True
+        )
     return 0
 
 
