@@ -65,6 +65,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--config", choices=["tiny", "learn"], default="tiny")
     p.add_argument("--updates", type=int, default=5, help="timed updates per setting")
+    p.add_argument("--only", default="", help="only the settings whose name contains this")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child:
@@ -73,6 +74,8 @@ def main(argv=None) -> int:
     print(f"{args.config} config, {args.updates} timed updates, each setting in a fresh process\n")
     print("| setting | init compile s | update compile s | update ms |\n|---|---:|---:|---:|")
     for name, (flags, off) in SETTINGS.items():
+        if args.only not in name:
+            continue
         env = dict(os.environ, XLA_FLAGS=flags, JAX_DISABLE_MOST_OPTIMIZATIONS=off, JAX_PLATFORMS="cpu")
         env.pop("JAX_COMPILATION_CACHE_DIR", None)
         cmd = [sys.executable, __file__, "--child", f"--config={args.config}", f"--updates={args.updates}"]

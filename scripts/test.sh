@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The test suite on the CPU (GPU-only checks skip themselves). Extra args go to pytest.
 # Tests run in TEST_WORKERS processes (default 2, pytest-xdist): most of the suite's time is XLA
-# compiling, which is single-threaded, so two workers use both cores of a 2-core machine. Tests of
-# one xdist_group (tests/conftest.py) run on one worker.
+# compiling and JAX tracing; tracing is serial, and a compile alone runs 1.7-1.8x faster on two cores than on one
+# (docs/BENCHMARKS.md, "XLA:CPU's settings for the suite"), so two workers keep both cores of a 2-core
+# machine busy. Tests of one xdist_group (tests/conftest.py) run on one worker.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-osmesa}" JAX_PLATFORMS="${JAX_PLATFORMS:-cpu}"
