@@ -128,13 +128,12 @@ def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
     env = BatchedEnv(task, cfg.num_envs)
     eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
     agent = agents.make(cfg, task)
-    seq_len = agent.seq_len
     placement = cfg.train.update_placement
     host_updates = placement == "host" or (placement == "auto" and devices[0].platform == "cpu")
     layout = (cfg.num_envs, task.observation_shape, task.action_size, agent.latent)  # of the replay
     new_replay = lambda capacity: buffer.create(capacity, *layout)
     nbytes = buffer.check_fits(cfg.train.replay_capacity, *layout, seeds=cfg.seeds)
-    updates = make_updates(cfg.train, agent, jax.eval_shape(lambda: new_replay(cfg.num_envs * (seq_len + 1))))
+    updates = make_updates(cfg.train, agent, jax.eval_shape(lambda: new_replay(cfg.train.replay_capacity)))
 
     per_seed = seed_axis(cfg.seeds)
     init = make_init(cfg, env, agent, new_replay)

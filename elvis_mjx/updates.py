@@ -8,6 +8,7 @@ into the rows it replayed. A phase is `n` of them in a `lax.scan`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 
 import jax
@@ -81,15 +82,19 @@ def _zeros(names) -> dict[str, jax.Array]:
 
 
 def make_updates(cfg: TrainConfig, agent: Agent, replay_like: buffer.Replay) -> Updates:
-    """`replay_like`: any replay (or its shapes) holding at least one window, to name the metrics."""
+    """`replay_like`: the run's replay or its shapes (`jax.eval_shape`), to name the metrics."""
 
-    def once(agent_state, replay, key, fn=None):
+    # One update is its own jitted function (fn static): the names probe below, the in-scan phase
+    # and the host update all call it with the same shapes, so it is traced once, not three times
+    # (~5 s per trainer on a 2-core CPU for the tiny preset). XLA inlines it where it is called.
+    @functools.partial(jax.jit, static_argnums=3)
+    def update_once(agent_state, replay, key, fn):
         """With stored latents, the update's posteriors go back into the rows it replayed."""
         k_s, k_u = jax.random.split(key)
         t, env_idx = buffer.sample_index(replay, k_s, agent.batch_size, agent.seq_len)
         batch = buffer.gather(replay, t, env_idx)
         expect("batch.reward", batch.reward, (agent.batch_size, agent.seq_len))  # the agent's own sizes
-        agent_state, metrics, posts = (fn or agent.update)(agent_state, batch, k_u)
+        agent_state, metrics, posts = fn(agent_state, batch, k_u)
         if agent.latent is not None:
             expect("posteriors.deter", posts.deter, (agent.seq_len, agent.batch_size, agent.latent[0]))
             to_batch = lambda x: jnp.swapaxes(x, 0, 1)  # [T, B, ...] -> [B, T, ...]
@@ -97,9 +102,12 @@ def make_updates(cfg: TrainConfig, agent: Agent, replay_like: buffer.Replay) -> 
             replay = buffer.write_latents(replay, t, env_idx, to_batch(posts.deter), to_batch(stoch_idx))
         return agent_state, replay, metrics
 
+    def once(agent_state, replay, key, fn=None):
+        return update_once(agent_state, replay, key, fn or agent.update)
+
     # The metric names, abstractly (no compute): a phase that runs no update reports zeros for them.
-    probe = lambda rb: once(agent.init(jax.random.PRNGKey(0)), rb, jax.random.PRNGKey(1))[2]
-    names = tuple(sorted(jax.eval_shape(probe, replay_like)))
+    state_like = jax.eval_shape(agent.init, jax.random.PRNGKey(0))
+    names = tuple(sorted(jax.eval_shape(once, state_like, replay_like, jax.random.PRNGKey(1))[2]))
 
     def phase(agent_state, replay, key, n=None, fn=None):
         n = cfg.updates_per_train if n is None else n

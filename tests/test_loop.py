@@ -372,3 +372,29 @@ def test_configs_that_differ_only_in_driver_fields_share_one_trainer(tmp_path):
         assert make_trainer(base).init is not a.init
     finally:
         jax.config.update("jax_disable_most_optimizations", before)
+
+
+@pytest.mark.parametrize("placement", ["host", "scan"])
+def test_an_update_is_traced_once_per_trainer(placement, monkeypatch):
+    """The metric-name probe, the chunk (with in-scan updates) and the host update call one jitted
+    update with the same shapes: the agent's update function is traced once, not once for each."""
+    import dataclasses
+
+    from elvis_mjx import agents
+    from elvis_mjx.loop import make_trainer
+
+    make, traced = agents.make, []
+
+    def counting(cfg, task):
+        agent = make(cfg, task)
+        return dataclasses.replace(agent, update=lambda *a: (traced.append(1), agent.update(*a))[1])
+
+    monkeypatch.setattr(agents, "make", counting)
+    # A config no other test builds, so that make_trainer's per-process sharing builds it here.
+    cfg = make_config("tiny", {"env.image_size": IMAGE, "train.update_placement": placement}, task=TASK, num_envs=3)
+    trainer = make_trainer(cfg)
+    assert len(traced) == 1
+    carry = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
+    jax.jit(trainer.chunk).trace(carry)  # traced only: nothing compiles
+    jax.jit(trainer.update).trace(carry.agent, carry.replay, carry.key)
+    assert len(traced) == 1
