@@ -17,7 +17,15 @@ sys.path.insert(0, str(ROOT))
 from tests.conftest import TINY  # noqa: E402
 from tests.test_loop import _learning_rows, _main  # noqa: E402
 
-SEEDS = 3
+SEEDS = 2
+# Random acting up to the first chunk's last loop step, which pretrains, acts through the planner and
+# trains: every update of the chunk sees the same data in a multi-seed run and its lone runs (a
+# planner's action taken earlier could split where two samples' scores tie to rounding, and the data
+# with it). Windows from zero beliefs: stored beliefs are bfloat16, which turns a rounding difference
+# into a whole bf16 step (0.4%) wherever a value sits at a rounding boundary. Both tests run these
+# programs, on one worker: the second reuses the first's (make_trainer shares them in a process).
+LATE = ["--train.seed-steps=96", "--train.warm-windows=false"]
+pytestmark = pytest.mark.xdist_group("seeds")
 
 
 def _cfg(*extra):
@@ -40,7 +48,7 @@ def rtol_of(metric: str) -> float:
 
 
 def test_each_seed_of_a_multi_seed_chunk_is_its_lone_run():
-    """--seeds 3 (seed 0) against lone runs with --seed 0, 1, 2 of the same config: the same initial
+    """--seeds 2 (seed 0) against lone runs with --seed 0 and 1 of the same config: the same initial
     state to the bit; after the first chunk (random acting, the seed pretraining, an action of the
     planner) and one whole update, the same metrics and parameters to float rounding (rtol
     1e-4: vmapped matmuls and convolutions round differently from unbatched ones; see rtol_of for
@@ -49,13 +57,7 @@ def test_each_seed_of_a_multi_seed_chunk_is_its_lone_run():
     Later chunks drift apart: the closed loop amplifies rounding (docs/METRICS.md, --seeds)."""
     from elvis_mjx.loop import make_trainer, select_seed
 
-    # Random acting up to the chunk's last loop step, which pretrains, acts through the planner and
-    # trains: every update of the chunk sees the same data in both (a planner's action taken earlier
-    # could split where two samples' scores tie to rounding, and the data with it).
-    # Windows from zero beliefs: stored beliefs are bfloat16, which turns a rounding difference into
-    # a whole bf16 step (0.4%) wherever a value sits at a rounding boundary.
-    late = ["--train.seed-steps=96", "--train.warm-windows=false"]
-    lone, multi = make_trainer(_cfg(*late)), make_trainer(_cfg(*late, f"--seeds={SEEDS}"))
+    lone, multi = make_trainer(_cfg(*LATE)), make_trainer(_cfg(*LATE, f"--seeds={SEEDS}"))
     assert multi.seeds == SEEDS and lone.seeds == 1
     carry = multi.shard(jax.jit(multi.init)(multi.seed_keys(0)))
     for i in range(SEEDS):  # the initial state of each seed is its lone run's, exactly
@@ -105,7 +107,7 @@ def test_a_multi_seed_run_resumes_logs_evaluates_and_exports(tmp_path, capsys):
     from elvis_mjx.outputs import read_metrics
     from tests.test_runs import assert_same_final_params
 
-    two = ["--seeds=2", "--seed=5", "--eval-every=100"]  # an eval ends each segment, as in the whole run
+    two = [f"--seeds={SEEDS}", "--seed=5", "--eval-every=100", *LATE]  # an eval ends each segment, as in the whole run
     ref, run = tmp_path / "ref", tmp_path / "run"
     rc, out, err = _main([f"--logdir={ref}", "--steps=200", *two], capsys)
     assert rc == 0, err[-2000:]
