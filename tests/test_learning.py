@@ -1,4 +1,4 @@
-"""The agents learn: ELVIS and --agent dreamerv3 on toy_reach from 32x32 pixels beat the random
+"""The agents learn: ELVIS and --agent dreamerv3 on toy_reach from 16x16 pixels beat the random
 policy (brax's `ppo/train_test.py` asserts a reward threshold on its fast env the same way).
 
 The settings are the test's own, small but learning-sized: the tiny preset's networks, one 16 x 16
@@ -7,7 +7,7 @@ update per loop step of 4 envs (replay ratio 64), learning rates of 1e-3 (world 
 updates (docs/RESULTS.md, "Learning on the toy task"). The margin over the random policy is set
 from measured seeds (same place); the actor must also still explore at the end. A run is train.py
 in a process of its own, with XLA's optimisations on at their default level (its 900 updates run
-longer than they compile): ~4-5 minutes on 2 CPU cores.
+longer than they compile): ~3-4 minutes on 2 CPU cores.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ LEARN = [
     "--task=toy_reach",
     "--num-envs=4",
     "--steps=3600",
-    "--env.image-size=32",
+    "--env.image-size=16",  # blobs of σ 2.3 px; an update costs ~40% of one at 32x32
     "--train.train-every=1",
     "--train.batch-size=16",
     "--wm.lr=1e-3",
