@@ -70,9 +70,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 # compile); the MJX tasks have their own parity tests, and `cartpole_run` gives the viewer a real scene.
 TASK = "toy_reach"
 # 4 envs x 25 loop steps = 100 agent steps per chunk; episodes of 25 steps; learning after 50;
-# IMAGE x IMAGE frames: an update on the CPU costs half what it does on 64x64 (the benchmarks' size,
-# which test_render checks against MuJoCo for every task).
-IMAGE = 32
+# IMAGE x IMAGE frames, the smallest the encoder takes: a TINY chunk runs in ~2.5 s instead of
+# ~3.5 at 32x32 (docs/BENCHMARKS.md, "The test suite's time"); the benchmarks' 64x64 is what
+# test_render checks against MuJoCo for every task.
+IMAGE = 16
 TINY = [
     "--preset=tiny",
     f"--task={TASK}",

@@ -157,7 +157,7 @@ def _digest(folder: pathlib.Path) -> dict:
         (["--planner.modes=-1"], "modes must be >= 1"),
         (["--train.replay-capacity=1000000000"], "lower --train.replay-capacity"),
         (["--env.image-size=24"], "a multiple of 16, got 24"),
-        (["--agent=tdmpc2"], "tdmpc2 needs 64x64 pixel frames, got (32, 32, 3)"),
+        (["--agent=tdmpc2"], f"tdmpc2 needs 64x64 pixel frames, got ({IMAGE}, {IMAGE}, 3)"),
     ],
 )
 def test_bad_input_exits_2(args, message, tmp_path, capsys):

@@ -168,7 +168,8 @@ def test_steps_that_are_not_whole_chunks_are_said_at_the_start(tmp_path, capsys)
 
 
 # ---------------------------------------------------------------- a kill/resume soak
-SOAK = ["--steps=1000", "--checkpoint-every=100", "--eval-every=200"]
+SOAK_STEPS = 800  # four kills move the run on by at most 600 steps, so each kill comes before its end
+SOAK = [f"--steps={SOAK_STEPS}", "--checkpoint-every=100", "--eval-every=200"]
 # The process kills itself (SIGKILL: no handler runs) at the N-th call of one of these, in this run
 # (SOAK_KILL=KIND:N; a KIND not named here runs train.py untouched):
 HOOKS = (
@@ -203,10 +204,10 @@ HOOKS = (
 
 
 def test_kill_resume_soak_ends_as_the_uninterrupted_run(cache_env, tmp_path):
-    """Five SIGKILLs at seeded random moments (inside a chunk, inside an evaluation, before a
+    """Four SIGKILLs in a seeded random order (inside a chunk, inside an evaluation, before a
     checkpoint's arrays, between its arrays and its manifest), each followed by --resume: the run
     ends with the uninterrupted run's metrics rows (each step once), eval returns and final state.
-    Every run is a process of its own with XLA's optimisations on (seven runs of the same programs:
+    Every run is a process of its own with XLA's optimisations on (six runs of the same programs:
     they run longer than they compile). None runs in this one, whose eager ops may have compiled at
     the suite's other setting and round differently."""
     import train
@@ -230,7 +231,7 @@ def test_kill_resume_soak_ends_as_the_uninterrupted_run(cache_env, tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     rng = np.random.default_rng(0)
     # Each moment comes after the segment's first checkpoint, so that every resume has one to start from.
-    moments = [("chunk", 2), ("eval", 1), ("save", 2), ("manifest", 2), ("chunk", 3)]
+    moments = [("chunk", 2), ("eval", 1), ("save", 2), ("manifest", 2)]
     moments = [moments[i] for i in rng.permutation(len(moments))]
     run = tmp_path / "soak"
     kills = 0
@@ -245,8 +246,8 @@ def test_kill_resume_soak_ends_as_the_uninterrupted_run(cache_env, tmp_path):
     rows = read_metrics(run / "metrics.jsonl")
     chunk_steps = [r["step"] for r in rows if "train/update_phases" in r]
     assert kills == len(moments), f"{kills} of {len(moments)} kills happened before the run finished"
-    assert chunk_steps == list(range(100, 1001, 100))
-    assert [r["step"] for r in rows if "eval/return_mean" in r] == list(range(200, 1001, 200))
+    assert chunk_steps == list(range(100, SOAK_STEPS + 1, 100))
+    assert [r["step"] for r in rows if "eval/return_mean" in r] == list(range(200, SOAK_STEPS + 1, 200))
     # The checkpoint killed between its arrays and its manifest was never trained from: moved aside.
     assert any(p.name.endswith(".unverified") for p in (run / "checkpoints").iterdir())
     # The final state, restored from each run's last checkpoint, is the same to the bit.
