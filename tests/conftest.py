@@ -70,8 +70,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 # compile); the MJX tasks have their own parity tests, and `cartpole_run` gives the viewer a real scene.
 TASK = "toy_reach"
 # 4 envs x 25 loop steps = 100 agent steps per chunk; episodes of 25 steps; learning after 50;
-# IMAGE x IMAGE frames, the smallest the encoder takes: a TINY chunk runs in ~2.5 s instead of
-# ~3.5 at 32x32 (docs/BENCHMARKS.md, "The test suite's time"); the benchmarks' 64x64 is what
+# IMAGE x IMAGE frames, the smallest the encoder takes: a TINY chunk runs in ~2.3 s instead of
+# ~3.1 at 32x32 (`python bench/tiny_run_time.py`); the benchmarks' 64x64 is what
 # test_render checks against MuJoCo for every task.
 IMAGE = 16
 TINY = [
