@@ -15,7 +15,7 @@ if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then
 fi
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-# No byte-compiling of every installed file (half of the install's ~50 s on 2 cores): Python
-# compiles the modules a run imports when it first imports them, and keeps them.
-.venv/bin/python -m pip install -q --no-compile -e ".[test]"
+# Byte-compiled at install (pip's default): with PYTHONDONTWRITEBYTECODE set, as on the development
+# machine, nothing is compiled later, and every process would compile jax from source on import.
+.venv/bin/python -m pip install -q -e ".[test]"
 echo "setup: ok ($(.venv/bin/python -c 'import jax; print("jax", jax.__version__)'))"

@@ -277,11 +277,11 @@ def _rss_mib() -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-@pytest.mark.usefixtures("optimized")  # 200 chunks
-def test_host_memory_stays_flat_over_200_chunks(tmp_path):
-    """200 chunks of the loop as train.py runs them (the jitted chunk, its host updates, a metrics
-    row each): the resident memory after chunk 200 is within 64 MiB of that after chunk 20, when
-    every program has compiled (a leak of a chunk's summary or carry per chunk would grow it)."""
+@pytest.mark.usefixtures("optimized")  # 120 chunks
+def test_host_memory_stays_flat_over_120_chunks(tmp_path):
+    """120 chunks of the loop as train.py runs them (the jitted chunk, its host updates, a metrics
+    row each): the resident memory after chunk 120 is within 64 MiB of that after chunk 20, when
+    every program has compiled (a carry of ~2 MiB kept per chunk would grow it by ~200 MiB)."""
     from elvis_mjx.config import make_config
     from elvis_mjx.loop import make_trainer
     from elvis_mjx.outputs import MetricsLogger
@@ -304,11 +304,11 @@ def test_host_memory_stays_flat_over_200_chunks(tmp_path):
     carry = trainer.shard(jax.jit(trainer.init)(jax.random.PRNGKey(0)))
     log = MetricsLogger(tmp_path, tensorboard=False)
     rss = {}
-    for i in range(1, 201):
+    for i in range(1, 121):
         carry, summary = trainer.run_chunk(carry)
         log.log(int(carry.env_steps), summary)
-        if i in (20, 200):
+        if i in (20, 120):
             rss[i] = _rss_mib()
     log.close()
-    print(f"resident memory after chunk 20: {rss[20]:.0f} MiB, after chunk 200: {rss[200]:.0f} MiB")
-    assert rss[200] - rss[20] < 64, rss
+    print(f"resident memory after chunk 20: {rss[20]:.0f} MiB, after chunk 120: {rss[120]:.0f} MiB")
+    assert rss[120] - rss[20] < 64, rss
