@@ -25,9 +25,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.conftest import CODEGEN_XLA_FLAGS, TINY  # noqa: E402
-
-SUITE_XLA = CODEGEN_XLA_FLAGS + " --xla_backend_optimization_level=1 --xla_llvm_disable_expensive_passes=true"
+from tests.conftest import SUITE_XLA_FLAGS, TINY  # noqa: E402
 
 
 def run(size: int, cache: pathlib.Path, logdir: pathlib.Path) -> tuple[float, list[float]]:
@@ -36,7 +34,7 @@ def run(size: int, cache: pathlib.Path, logdir: pathlib.Path) -> tuple[float, li
     env = dict(
         os.environ,
         JAX_PLATFORMS="cpu",
-        XLA_FLAGS=SUITE_XLA,
+        XLA_FLAGS=SUITE_XLA_FLAGS,
         JAX_DISABLE_MOST_OPTIMIZATIONS="1",
         JAX_COMPILATION_CACHE_DIR=str(cache),
         JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",

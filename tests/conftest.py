@@ -15,9 +15,8 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 #   18 s, not 24-30) and runs 1.2-1.4x slower.
 # Subprocesses inherit both. The learning tests run train.py with LLVM at its default -O2.
 CODEGEN_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=true --xla_cpu_use_fusion_emitters=false"
-os.environ.setdefault(
-    "XLA_FLAGS", CODEGEN_XLA_FLAGS + " --xla_backend_optimization_level=1 --xla_llvm_disable_expensive_passes=true"
-)
+SUITE_XLA_FLAGS = CODEGEN_XLA_FLAGS + " --xla_backend_optimization_level=1 --xla_llvm_disable_expensive_passes=true"
+os.environ.setdefault("XLA_FLAGS", SUITE_XLA_FLAGS)
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
 import jax  # noqa: E402
