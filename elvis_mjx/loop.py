@@ -25,7 +25,7 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
-from jax.sharding import Mesh
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import tasks
 from elvis_mjx import agents
@@ -133,7 +133,8 @@ def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
     layout = (cfg.num_envs, task.observation_shape, task.action_size, agent.latent)  # of the replay
     new_replay = lambda capacity: buffer.create(capacity, *layout)
     nbytes = buffer.check_fits(cfg.train.replay_capacity, *layout, seeds=cfg.seeds)
-    updates = make_updates(cfg.train, agent, jax.eval_shape(lambda: new_replay(cfg.train.replay_capacity)))
+    replay_like = jax.eval_shape(lambda: new_replay(cfg.train.replay_capacity))
+    updates = make_updates(cfg.train, agent, replay_like, NamedSharding(mesh, PartitionSpec()))
 
     per_seed = seed_axis(cfg.seeds)
     init = make_init(cfg, env, agent, new_replay)

@@ -377,7 +377,9 @@ def test_configs_that_differ_only_in_driver_fields_share_one_trainer(tmp_path):
 @pytest.mark.parametrize("placement", ["host", "scan"])
 def test_an_update_is_traced_once_per_trainer(placement, monkeypatch):
     """The metric-name probe, the chunk (with in-scan updates) and the host update call one jitted
-    update with the same shapes: the agent's update function is traced once, not once for each."""
+    update with the same shapes and the run's mesh: the agent's update function is traced once, not
+    once for each. (The carry is abstract, on the trainer's mesh as a run's is: arrays on a mesh
+    have types of their own, and a probe without the mesh traced the update a second time.)"""
     import dataclasses
 
     from elvis_mjx import agents
@@ -394,7 +396,11 @@ def test_an_update_is_traced_once_per_trainer(placement, monkeypatch):
     cfg = make_config("tiny", {"env.image_size": IMAGE, "train.update_placement": placement}, task=TASK, num_envs=3)
     trainer = make_trainer(cfg)
     assert len(traced) == 1
-    carry = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
+    on_mesh = jax.sharding.NamedSharding(trainer.mesh, jax.sharding.PartitionSpec())
+    carry = jax.tree.map(
+        lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=on_mesh),
+        jax.eval_shape(trainer.init, jax.random.PRNGKey(0)),
+    )
     jax.jit(trainer.chunk).trace(carry)  # traced only: nothing compiles
     jax.jit(trainer.update).trace(carry.agent, carry.replay, carry.key)
     assert len(traced) == 1
