@@ -51,8 +51,10 @@ case "${1:-}" in
       if [[ "$rest" == @* ]]; then dir="${rest%% *}"; dir="${dir#@}"; rest="${rest#* }"; fi
       resume=""
       [ -n "$(ls "$runs/$name/checkpoints" 2>/dev/null | grep -E '^[0-9]+$')" ] && resume="--resume"
-      (cd "$dir" && PYTHONPATH="$PWD$site_path" setsid nohup python3 train.py ${COMMON:-} $rest \
-        --logdir "$runs/$name" $resume >> "$runs/$name.log" 2>&1 < /dev/null & echo $! >> "$runs/.pids")
+      # The run writes its own pid (sh's, which exec becomes python's): `$!` would be setsid's, which
+      # forks here, so `poll` saw no run alive and returned at once (2026-12-22).
+      (cd "$dir" && PYTHONPATH="$PWD$site_path" setsid nohup sh -c 'echo $$ >> "$0"; exec "$@"' "$runs/.pids" \
+        python3 train.py ${COMMON:-} $rest --logdir "$runs/$name" $resume >> "$runs/$name.log" 2>&1 < /dev/null &)
       echo "started $name in $dir"
     done < "$2"
     ;;
