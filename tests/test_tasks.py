@@ -120,9 +120,11 @@ def test_contact_culling_drops_only_contacts_that_do_not_act(name):
     def run(task):
         @jax.jit
         def go(key):
-            s = jax.vmap(task.reset)(jax.random.split(key, 8))
+            # lax.map, not vmap: the 8 envs one after another trace and compile as one env does.
+            s = jax.lax.map(task.reset, jax.random.split(key, 8))
             acts = jax.random.uniform(jax.random.PRNGKey(1), (40, 8, task.action_size), minval=-1, maxval=1)
-            s, rew = jax.lax.scan(lambda st, a: ((st := jax.vmap(task.step)(st, a)), st.reward), s, acts)
+            step = lambda st, a: jax.lax.map(lambda sa: task.step(*sa), (st, a))
+            s, rew = jax.lax.scan(lambda st, a: ((st := step(st, a)), st.reward), s, acts)
             return s.data.qpos, rew, s.data._impl.contact.dist.shape[-1]
 
         return go(jax.random.PRNGKey(0))
