@@ -25,7 +25,7 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jax.sharding import Mesh
 
 import tasks
 from elvis_mjx import agents
@@ -134,7 +134,7 @@ def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
     new_replay = lambda capacity: buffer.create(capacity, *layout)
     nbytes = buffer.check_fits(cfg.train.replay_capacity, *layout, seeds=cfg.seeds)
     replay_like = jax.eval_shape(lambda: new_replay(cfg.train.replay_capacity))
-    updates = make_updates(cfg.train, agent, replay_like, NamedSharding(mesh, PartitionSpec()))
+    updates = make_updates(cfg.train, agent, replay_like, mesh)
 
     per_seed = seed_axis(cfg.seeds)
     init = make_init(cfg, env, agent, new_replay)

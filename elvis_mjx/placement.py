@@ -24,6 +24,14 @@ def make_mesh(devices, num_envs: int) -> Mesh:
     return Mesh(np.asarray(devices), ("data",))
 
 
+def abstract_on(mesh: Mesh, tree):
+    """The shapes of `tree` (arrays or jax.ShapeDtypeStruct) as abstract values on `mesh`, replicated.
+    A run's arrays live on the mesh, and an abstract value on a mesh has a type of its own (how the
+    env axis is split does not enter it), so a probe traced with these shares the run's trace."""
+    rep = NamedSharding(mesh, PS())
+    return jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=rep), tree)
+
+
 def _env_sharding(mesh: Mesh, tree, axis: int):
     """NamedSharding per leaf: split the env axis `axis` over the mesh's 'data' axis."""
 

@@ -13,9 +13,11 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+from jax.sharding import Mesh
 
 from elvis_mjx import replay as buffer
 from elvis_mjx.agents.base import Agent
+from elvis_mjx.placement import abstract_on
 from elvis_mjx.shapes import expect
 
 
@@ -81,12 +83,10 @@ def _zeros(names) -> dict[str, jax.Array]:
     return {k: jnp.float32(0.0) for k in names}
 
 
-def make_updates(
-    cfg: TrainConfig, agent: Agent, replay_like: buffer.Replay, sharding: jax.sharding.Sharding | None = None
-) -> Updates:
-    """`replay_like`: the run's replay or its shapes (`jax.eval_shape`), to name the metrics;
-    `sharding`: a sharding on the run's mesh (its arrays' avals carry the mesh, so a probe without
-    it would trace the update a second time: ~1.5 s of a warm tiny run's 30 on a 2-core CPU)."""
+def make_updates(cfg: TrainConfig, agent: Agent, replay_like: buffer.Replay, mesh: Mesh) -> Updates:
+    """`replay_like`: the run's replay or its shapes (`jax.eval_shape`), to name the metrics; `mesh`:
+    the run's (a probe off the mesh would trace the update a second time: ~1.5 s of a warm tiny
+    run's 30 on a 2-core CPU)."""
 
     # One update is its own jitted function (fn static): the names probe below, the in-scan phase
     # and the host update all call it with the same shapes, so it is traced once, not three times
@@ -110,9 +110,8 @@ def make_updates(
         return update_once(agent_state, replay, key, fn or agent.update)
 
     # The metric names, abstractly (no compute): a phase that runs no update reports zeros for them.
-    on_mesh = lambda tree: jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), tree)
     state_like, key_like = jax.eval_shape(agent.init, jax.random.PRNGKey(0)), jax.eval_shape(jax.random.PRNGKey, 1)
-    names = tuple(sorted(jax.eval_shape(once, *map(on_mesh, (state_like, replay_like, key_like)))[2]))
+    names = tuple(sorted(jax.eval_shape(once, *abstract_on(mesh, (state_like, replay_like, key_like)))[2]))
 
     def phase(agent_state, replay, key, n=None, fn=None):
         n = cfg.updates_per_train if n is None else n

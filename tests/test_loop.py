@@ -384,6 +384,7 @@ def test_an_update_is_traced_once_per_trainer(placement, monkeypatch):
 
     from elvis_mjx import agents
     from elvis_mjx.loop import make_trainer
+    from elvis_mjx.placement import abstract_on
 
     make, traced = agents.make, []
 
@@ -396,11 +397,7 @@ def test_an_update_is_traced_once_per_trainer(placement, monkeypatch):
     cfg = make_config("tiny", {"env.image_size": IMAGE, "train.update_placement": placement}, task=TASK, num_envs=3)
     trainer = make_trainer(cfg)
     assert len(traced) == 1
-    on_mesh = jax.sharding.NamedSharding(trainer.mesh, jax.sharding.PartitionSpec())
-    carry = jax.tree.map(
-        lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=on_mesh),
-        jax.eval_shape(trainer.init, jax.random.PRNGKey(0)),
-    )
+    carry = abstract_on(trainer.mesh, jax.eval_shape(trainer.init, jax.random.PRNGKey(0)))
     jax.jit(trainer.chunk).trace(carry)  # traced only: nothing compiles
     jax.jit(trainer.update).trace(carry.agent, carry.replay, carry.key)
     assert len(traced) == 1
