@@ -226,6 +226,12 @@ def build_trainer(cfg, log=print):
             f"--steps {cfg.steps} rounds up to {total} agent steps: a run moves in whole chunks of "
             f"{cfg.chunk_steps} loop steps x {cfg.num_envs} envs = {per_chunk} agent steps (--chunk-steps)"
         )
+    seed = cfg.train.seed_steps
+    if cfg.pretrain_update_count and seed % per_chunk:
+        log(
+            f"--train.seed-steps {seed} rounds up to {-(-seed // per_chunk) * per_chunk} agent steps: the seed "
+            f"pretraining runs between chunks of {per_chunk} agent steps (--chunk-steps)"
+        )
     return trainer
 
 

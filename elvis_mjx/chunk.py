@@ -1,6 +1,11 @@
 """The chunk: one jitted `lax.scan` of `chunk_steps` loop steps over all envs (and all seeds of a
 multi-seed run), and the host-update path that runs the chunk's due updates after it
 (docs/DESIGN.md, Data flow). `loop.make_trainer` assembles them into a Trainer.
+
+The seed pretraining runs between chunks, as a program of its own: the seed phase lasts to the end
+of the chunk in which `seed_steps` is reached, and the next chunk starts with the pretraining. In
+the chunk's scan it would be a whole world-model update inside a `lax.cond`, compiled into every
+chunk program and run once (on a 2-core CPU it took 5.4 of the tiny chunk's 7.4 s of compiling).
 """
 
 from __future__ import annotations
@@ -10,6 +15,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from elvis_mjx import replay as buffer
@@ -42,8 +48,7 @@ def seed_axis(seeds: int) -> Callable:
 class Schedule(struct.PyTreeNode):
     """What a loop step does, decided once for all seeds from the shared counters (bool [] each)."""
 
-    seed_phase: jax.Array  # act uniformly at random (before cfg.train.seed_steps agent steps)
-    pretrain_now: jax.Array  # run the seed-data pretraining first (once, right after the seed phase)
+    seed_phase: jax.Array  # act uniformly at random (before cfg.train.seed_steps agent steps and the pretraining)
     should_train: jax.Array  # an update phase falls due
 
 
@@ -95,18 +100,12 @@ def make_add_row(agent: Agent) -> Callable:
 
 def make_seed_step(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, host_updates: bool) -> Callable:
     """seed_step(SeedStep, Schedule) -> (SeedStep, StepOutput): one seed's loop step after its replay
-    write: pretraining when due, acting (random in the seed phase), the env step, an update phase."""
-    n_pretrain, action_size = cfg.pretrain_update_count, env.action_size
+    write: acting (random in the seed phase), the env step, an update phase."""
+    action_size = env.action_size
 
     def seed_step(s: SeedStep, plan: Schedule) -> tuple[SeedStep, StepOutput]:
         e, act, replay, agent_state = s.env, s.act, s.replay, s.agent
-        key, k_act, k_upd, k_pre = jax.random.split(s.key, 4)
-        # The first step after the seed phase first pretrains on the seed data, then acts.
-        agent_state, replay = jax.lax.cond(
-            plan.pretrain_now,
-            lambda: updates.phase(agent_state, replay, k_pre, n_pretrain, agent.pretrain)[:2],
-            lambda: (agent_state, replay),
-        )
+        key, k_act, k_upd = jax.random.split(s.key, 3)
 
         def random_act(_):
             a = jax.random.uniform(k_act, (cfg.num_envs, action_size), minval=-1.0, maxval=1.0)
@@ -163,7 +162,7 @@ def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, hos
     axis, while the schedule (seed phase, pretraining, update phases) is decided once for all seeds
     from the shared counters: every seed's replay fills in step with the others, so the decisions
     stay `lax.cond`s (vmapping a cond on a per-seed predicate would run both branches)."""
-    seq_len, n_pretrain = agent.seq_len, cfg.pretrain_update_count
+    seq_len = agent.seq_len
     per_seed = seed_axis(cfg.seeds)
     add_row, seed_step, summarize = (
         make_add_row(agent),
@@ -174,15 +173,15 @@ def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, hos
     def schedule(carry: TrainCarry, replay: buffer.Replay) -> Schedule:
         size = per_seed(buffer.size)(replay)
         size = size[0] if cfg.seeds > 1 else size  # the same for every seed
-        seed_phase = carry.env_steps < cfg.train.seed_steps
-        pretrain_now = (~seed_phase) & (~carry.pretrained) & (size >= seq_len)
+        # Random acting goes on until the pretraining has run (between chunks: make_run_chunk).
+        seed_phase = (carry.env_steps < cfg.train.seed_steps) | ~carry.pretrained
         should_train = (
             (~seed_phase)
             & (carry.loop_steps % cfg.train.train_every == 0)
             & (size >= seq_len)
             & (cfg.train.updates_per_train > 0)
         )
-        return Schedule(seed_phase, pretrain_now, should_train)
+        return Schedule(seed_phase, should_train)
 
     def loop_step(carry: TrainCarry, _):
         replay = per_seed(add_row)(carry.env, carry.act, carry.replay)
@@ -198,32 +197,66 @@ def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, hos
             key=s.key,
             env_steps=carry.env_steps + cfg.num_envs,
             loop_steps=carry.loop_steps + 1,
-            pretrained=carry.pretrained | plan.pretrain_now,
+            pretrained=carry.pretrained,
         )
-        return new, (plan.should_train.astype(jnp.float32), plan.pretrain_now.astype(jnp.float32), out)
+        return new, (plan.should_train.astype(jnp.float32), out)
 
     def chunk(carry: TrainCarry) -> tuple[TrainCarry, ChunkSummary]:
-        carry, (trained, pretrained_now, outs) = jax.lax.scan(loop_step, carry, None, length=cfg.chunk_steps)
+        carry, (trained, outs) = jax.lax.scan(loop_step, carry, None, length=cfg.chunk_steps)
         # outs: [chunk_steps] leaves, [chunk_steps, seeds] in a multi-seed run.
         metrics = per_seed(summarize, in_axes=(1, None, 0, 0))(outs, trained, carry.agent, carry.env)
         metrics["train/update_phases"] = jnp.sum(trained)
-        metrics["train/pretrain_updates"] = jnp.sum(pretrained_now) * n_pretrain
         return carry, ChunkSummary(metrics, metrics["train/update_phases"])
 
     return chunk
 
 
-def make_run_chunk(cfg: Config, chunk: Callable, updates: Updates, host_updates: bool) -> Callable:
-    """run_chunk(carry) -> (carry, summary): the jitted chunk (donating its carry), then, with host
-    updates, the update phases that fell due in it as top-level jitted updates. Summary values are
-    floats, or lists of one float per seed in a multi-seed run."""
+def make_pretrain(cfg: Config, agent: Agent, updates: Updates, host_updates: bool) -> Callable:
+    """pretrain(carry) -> (carry, updates run): the seed pretraining if it is due (the seed phase's
+    agent steps taken, not pretrained yet, `seq_len` rows in the replay), else the carry as it is.
+    Its `n` updates of `agent.pretrain` take the keys an in-scan phase of them would (from the
+    carry's key, folded with 2): top-level calls with host updates, one jitted phase otherwise."""
+    n, per_seed = cfg.pretrain_update_count, seed_axis(cfg.seeds)
+    once_jit = jax.jit(per_seed(lambda st, rb, k: updates.once(st, rb, k, agent.pretrain)), donate_argnums=(0, 1))
+    phase_jit = jax.jit(
+        per_seed(lambda st, rb, k: updates.phase(st, rb, k, n, agent.pretrain)[:2]), donate_argnums=(0, 1)
+    )
+    replay_size = jax.jit(per_seed(buffer.size))
+
+    def pretrain(carry: TrainCarry) -> tuple[TrainCarry, int]:
+        if bool(carry.pretrained) or int(carry.env_steps) < cfg.train.seed_steps:
+            return carry, 0
+        if int(jnp.min(replay_size(carry.replay))) < agent.seq_len:
+            return carry, 0  # the replay holds no whole window yet: random acting goes on
+        key = per_seed(lambda k: jax.random.fold_in(k, 2))(carry.key)
+        agent_state, replay = carry.agent, carry.replay
+        if host_updates:
+            keys = per_seed(lambda k: jax.random.split(k, n))(key)  # as the phase splits its key
+            for i in range(n):
+                agent_state, replay, _ = once_jit(agent_state, replay, keys[:, i] if cfg.seeds > 1 else keys[i])
+        else:
+            agent_state, replay = phase_jit(agent_state, replay, key)
+        # The flag keeps its placement on the run's mesh: the chunk's program is traced for that type.
+        done = jax.device_put(np.bool_(True), carry.pretrained.sharding)
+        return carry.replace(agent=agent_state, replay=replay, pretrained=done), n
+
+    return pretrain
+
+
+def make_run_chunk(cfg: Config, agent: Agent, chunk: Callable, updates: Updates, host_updates: bool) -> Callable:
+    """run_chunk(carry) -> (carry, summary): the seed pretraining if due (make_pretrain), the jitted
+    chunk (donating its carry), then, with host updates, the update phases that fell due in it as
+    top-level jitted updates. Summary values are floats, or lists of one float per seed in a
+    multi-seed run."""
     per_seed = seed_axis(cfg.seeds)
+    pretrain = make_pretrain(cfg, agent, updates, host_updates)
     chunk_jit = jax.jit(chunk, donate_argnums=0)
     update_jit = jax.jit(per_seed(updates.once), donate_argnums=(0, 1))
 
     def run_chunk(carry: TrainCarry) -> tuple[TrainCarry, dict]:
+        carry, n_pretrained = pretrain(carry)
         carry, out = chunk_jit(carry)
-        summary = out.metrics
+        summary = {**out.metrics, "train/pretrain_updates": np.float32(n_pretrained)}
         if host_updates:
             n = int(out.update_phases) * cfg.train.updates_per_train
             # Keys from the carry's key (already advanced by the chunk): resumes stay exact.

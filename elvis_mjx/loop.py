@@ -154,7 +154,7 @@ def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
         agent=agent,
         update=updates.once,
         host_updates=host_updates,
-        run_chunk=make_run_chunk(cfg, chunk, updates, host_updates),
+        run_chunk=make_run_chunk(cfg, agent, chunk, updates, host_updates),
         note_eval=lambda carry, mean_return: carry.replace(agent=per_seed(agent.note_eval)(carry.agent, mean_return)),
         seeds=cfg.seeds,
         seed_keys=lambda seed: seed_keys(seed, cfg.seeds),

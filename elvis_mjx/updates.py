@@ -28,10 +28,14 @@ class TrainConfig:
     replay_capacity: int = 1_000_000  # replay capacity in transitions (all envs together)
     batch_size: int = 16  # sequences per update
     seq_len: int = 64  # sequence length per update
-    seed_steps: int = 5_000  # agent steps (all envs) of uniform random actions before learning
+    seed_steps: int = 5_000
+    """agent steps (all envs) of uniform random actions before learning; with seed pretraining, up to
+    the end of the chunk they end in (and until the replay holds a seq_len window), since the
+    pretraining runs between chunks"""
     pretrain_updates: int = -1
-    """updates on the seed data before the first policy action (world model only for elvis/dreamerv3;
-    -1 = seed_steps x the run's updates per agent step, the reference's seed pretraining; 0 = none)"""
+    """updates on the seed data before the first policy action, right before the chunk after the seed
+    phase (world model only for elvis/dreamerv3; -1 = seed_steps x the run's updates per agent step,
+    the reference's seed pretraining; 0 = none)"""
     train_every: int = 1  # loop steps between update phases
     updates_per_train: int = 1  # gradient updates per update phase
     update_placement: str = "auto"

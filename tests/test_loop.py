@@ -294,7 +294,7 @@ def test_sigterm_checkpoints_at_the_chunk_boundary_and_resumes(cache_env, tmp_pa
 
 
 def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_env):
-    """The reference's seed pretraining: the first loop step after the seed phase runs
+    """The reference's seed pretraining: the chunk after the seed phase starts with
     `pretrain_updates` world-model updates, then acts; no update runs while seeding. The replay's
     stored beliefs are written by acting and refreshed by every update."""
     from elvis_mjx.loop import make_trainer
@@ -304,23 +304,23 @@ def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_en
         {
             "env.episode_length": 25,
             "env.image_size": IMAGE,
-            "train.seed_steps": 40,
+            "train.seed_steps": 80,
             "train.pretrain_updates": 3,
             "train.train_every": 1000,
             "planner.enabled": False,  # the order of pretraining and acting does not need the planner
         },
         task=TASK,
         num_envs=4,
-        chunk_steps=10,
+        chunk_steps=20,
     )
     tr = make_trainer(cfg)
     carry = tr.shard(jax.jit(tr.init)(jax.random.PRNGKey(0)))
     assert not bool(carry.pretrained)
-    carry, summary = tr.run_chunk(carry)  # 40 agent steps: the seed phase alone
+    carry, summary = tr.run_chunk(carry)  # 80 agent steps (20 rows, a window of 16): the seed phase alone
     assert int(carry.agent.updates) == 0 and not bool(carry.pretrained) and summary["train/pretrain_updates"] == 0
     wm_before = jax.tree.map(np.asarray, carry.agent.params["wm"])
     actor_before = jax.tree.map(np.asarray, carry.agent.params["actor"])
-    carry, summary = tr.run_chunk(carry)  # its first step pretrains, then the policy acts
+    carry, summary = tr.run_chunk(carry)  # it starts with the pretraining, then the policy acts
     assert bool(carry.pretrained) and summary["train/pretrain_updates"] == 3
     # train_every=1000: no regular update phase fell in this chunk, so all 3 updates are the pretraining.
     assert int(carry.agent.updates) == 3 and summary["train/update_phases"] == 0
@@ -329,7 +329,7 @@ def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_en
     )
     assert moved(carry.agent.params["wm"], wm_before) > 0
     assert moved(carry.agent.params["actor"], actor_before) == 0.0  # world model only
-    # Acting (20 steps after the seed phase) stored non-zero beliefs; the updates rewrote their rows.
+    # Acting (the 20 steps after the seed phase) stored non-zero beliefs; the updates rewrote their rows.
     assert float(jnp.abs(carry.replay.data.belief_deter.astype(jnp.float32)).max()) > 0
 
 

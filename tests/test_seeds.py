@@ -18,13 +18,15 @@ from tests.conftest import TINY  # noqa: E402
 from tests.test_loop import _learning_rows, _main  # noqa: E402
 
 SEEDS = 2
-# Random acting up to the first chunk's last loop step, which pretrains, acts through the planner and
-# trains: every update of the chunk sees the same data in a multi-seed run and its lone runs (a
-# planner's action taken earlier could split where two samples' scores tie to rounding, and the data
-# with it). Windows from zero beliefs: stored beliefs are bfloat16, which turns a rounding difference
-# into a whole bf16 step (0.4%) wherever a value sits at a rounding boundary. Both tests run these
-# programs, on one worker: the second reuses the first's (make_trainer shares them in a process).
-LATE = ["--train.seed-steps=96", "--train.warm-windows=false"]
+# Chunks of one loop step; random acting for the first 24, then the 25th pretrains and acts through the
+# planner: every update up to there sees the same data in a multi-seed run and its lone
+# runs (a planner's action taken earlier could split where two samples' scores tie to rounding, and
+# the data with it). Windows from zero beliefs: stored beliefs are bfloat16, which turns a rounding
+# difference into a whole bf16 step (0.4%) wherever a value sits at a rounding boundary. Both tests
+# run these programs, on one worker: the second reuses the first's (make_trainer shares them in a
+# process).
+LATE = ["--train.seed-steps=96", "--chunk-steps=1", "--train.warm-windows=false"]
+LATE_CHUNKS = 25  # 24 of the seed phase (96 agent steps of 4 envs), then the pretraining's
 pytestmark = pytest.mark.xdist_group("seeds")
 
 
@@ -49,7 +51,7 @@ def rtol_of(metric: str) -> float:
 
 def test_each_seed_of_a_multi_seed_chunk_is_its_lone_run():
     """--seeds 2 (seed 0) against lone runs with --seed 0 and 1 of the same config: the same initial
-    state to the bit; after the first chunk (random acting, the seed pretraining, an action of the
+    state to the bit; after the first 25 chunks (random acting, the seed pretraining, an action of the
     planner) and one whole update, the same metrics and parameters to float rounding (rtol
     1e-4: vmapped matmuls and convolutions round differently from unbatched ones; see rtol_of for
     the imagined terms), the same eval
@@ -65,7 +67,8 @@ def test_each_seed_of_a_multi_seed_chunk_is_its_lone_run():
         theirs = jax.jit(lone.init)(lone.seed_keys(i))
         for a, b in zip(jax.tree.leaves(mine), jax.tree.leaves(theirs), strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    carry, summary = multi.run_chunk(carry)
+    for _ in range(LATE_CHUNKS):
+        carry, summary = multi.run_chunk(carry)
     assert summary["train/pretrain_updates"] > 0 and len(summary["train/episode_return"]) == SEEDS
     # Then one whole update (world model, actor, critics) of every seed at once.
     key = multi.per_seed(lambda k: jax.random.fold_in(k, 7))(carry.key)
@@ -77,7 +80,8 @@ def test_each_seed_of_a_multi_seed_chunk_is_its_lone_run():
     same = []
     for i in range(SEEDS):
         c = lone.shard(jax.jit(lone.init)(lone.seed_keys(i)))
-        c, s = lone.run_chunk(c)
+        for _ in range(LATE_CHUNKS):
+            c, s = lone.run_chunk(c)
         for k, v in s.items():
             _close(summary[k][i] if isinstance(summary[k], list) else summary[k], v, f"seed {i}: {k}", 1e-4)
         agent, _, m = jax.jit(lone.update)(c.agent, c.replay, jax.random.fold_in(c.key, 7))
