@@ -229,8 +229,8 @@ def build_trainer(cfg, log=print):
     seed = cfg.train.seed_steps
     if cfg.pretrain_update_count and seed % per_chunk:
         log(
-            f"--train.seed-steps {seed} rounds up to {-(-seed // per_chunk) * per_chunk} agent steps: the seed "
-            f"pretraining runs between chunks of {per_chunk} agent steps (--chunk-steps)"
+            f"the seed phase lasts {-(-seed // per_chunk) * per_chunk} agent steps, not --train.seed-steps {seed}: "
+            f"the seed pretraining runs between chunks of {per_chunk} agent steps (--chunk-steps)"
         )
     return trainer
 

@@ -1,11 +1,6 @@
 """The chunk: one jitted `lax.scan` of `chunk_steps` loop steps over all envs (and all seeds of a
-multi-seed run), and the host-update path that runs the chunk's due updates after it
-(docs/DESIGN.md, Data flow). `loop.make_trainer` assembles them into a Trainer.
-
-The seed pretraining runs between chunks, as a program of its own: the seed phase lasts to the end
-of the chunk in which `seed_steps` is reached, and the next chunk starts with the pretraining. In
-the chunk's scan it would be a whole world-model update inside a `lax.cond`, compiled into every
-chunk program and run once (on a 2-core CPU it took 5.4 of the tiny chunk's 7.4 s of compiling).
+multi-seed run) (docs/DESIGN.md, Data flow). `run_chunk.py` runs it with the seed pretraining
+before it and the host updates after it; `loop.make_trainer` assembles them into a Trainer.
 """
 
 from __future__ import annotations
@@ -15,7 +10,6 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
 from elvis_mjx import replay as buffer
@@ -209,67 +203,3 @@ def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, hos
         return carry, ChunkSummary(metrics, metrics["train/update_phases"])
 
     return chunk
-
-
-def make_pretrain(cfg: Config, agent: Agent, updates: Updates, host_updates: bool) -> Callable:
-    """pretrain(carry) -> (carry, updates run): the seed pretraining if it is due (the seed phase's
-    agent steps taken, not pretrained yet, `seq_len` rows in the replay), else the carry as it is.
-    Its `n` updates of `agent.pretrain` take the keys an in-scan phase of them would (from the
-    carry's key, folded with 2): top-level calls with host updates, one jitted phase otherwise."""
-    n, per_seed = cfg.pretrain_update_count, seed_axis(cfg.seeds)
-    once_jit = jax.jit(per_seed(lambda st, rb, k: updates.once(st, rb, k, agent.pretrain)), donate_argnums=(0, 1))
-    phase_jit = jax.jit(
-        per_seed(lambda st, rb, k: updates.phase(st, rb, k, n, agent.pretrain)[:2]), donate_argnums=(0, 1)
-    )
-    replay_size = jax.jit(per_seed(buffer.size))
-
-    def pretrain(carry: TrainCarry) -> tuple[TrainCarry, int]:
-        if bool(carry.pretrained) or int(carry.env_steps) < cfg.train.seed_steps:
-            return carry, 0
-        if int(jnp.min(replay_size(carry.replay))) < agent.seq_len:
-            return carry, 0  # the replay holds no whole window yet: random acting goes on
-        key = per_seed(lambda k: jax.random.fold_in(k, 2))(carry.key)
-        agent_state, replay = carry.agent, carry.replay
-        if host_updates:
-            keys = per_seed(lambda k: jax.random.split(k, n))(key)  # as the phase splits its key
-            for i in range(n):
-                agent_state, replay, _ = once_jit(agent_state, replay, keys[:, i] if cfg.seeds > 1 else keys[i])
-        else:
-            agent_state, replay = phase_jit(agent_state, replay, key)
-        # The flag keeps its placement on the run's mesh: the chunk's program is traced for that type.
-        done = jax.device_put(np.bool_(True), carry.pretrained.sharding)
-        return carry.replace(agent=agent_state, replay=replay, pretrained=done), n
-
-    return pretrain
-
-
-def make_run_chunk(cfg: Config, agent: Agent, chunk: Callable, updates: Updates, host_updates: bool) -> Callable:
-    """run_chunk(carry) -> (carry, summary): the seed pretraining if due (make_pretrain), the jitted
-    chunk (donating its carry), then, with host updates, the update phases that fell due in it as
-    top-level jitted updates. Summary values are floats, or lists of one float per seed in a
-    multi-seed run."""
-    per_seed = seed_axis(cfg.seeds)
-    pretrain = make_pretrain(cfg, agent, updates, host_updates)
-    chunk_jit = jax.jit(chunk, donate_argnums=0)
-    update_jit = jax.jit(per_seed(updates.once), donate_argnums=(0, 1))
-
-    def run_chunk(carry: TrainCarry) -> tuple[TrainCarry, dict]:
-        carry, n_pretrained = pretrain(carry)
-        carry, out = chunk_jit(carry)
-        summary = {**out.metrics, "train/pretrain_updates": np.float32(n_pretrained)}
-        if host_updates:
-            n = int(out.update_phases) * cfg.train.updates_per_train
-            # Keys from the carry's key (already advanced by the chunk): resumes stay exact.
-            split = lambda k: jax.random.split(jax.random.fold_in(k, 1), max(n, 1))
-            keys = per_seed(split)(carry.key)  # [n, 2], or [seeds, n, 2]; eager: n changes by chunk
-            agent_state, replay, metrics = carry.agent, carry.replay, []
-            for i in range(n):
-                agent_state, replay, m = update_jit(agent_state, replay, keys[:, i] if cfg.seeds > 1 else keys[i])
-                metrics.append(m)
-            carry = carry.replace(agent=agent_state, replay=replay)
-            if metrics:
-                summary.update({k: jnp.mean(jnp.stack([m[k] for m in metrics]), 0) for k in updates.names})
-            summary["train/updates_skipped_total"] = carry.agent.skipped.astype(jnp.float32)
-        return carry, {k: jax.device_get(v).tolist() for k, v in summary.items()}
-
-    return run_chunk

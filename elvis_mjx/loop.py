@@ -31,10 +31,11 @@ import tasks
 from elvis_mjx import agents
 from elvis_mjx import replay as buffer
 from elvis_mjx.agents.base import Agent
-from elvis_mjx.chunk import TrainCarry, make_chunk, make_run_chunk, seed_axis
+from elvis_mjx.chunk import TrainCarry, make_chunk, seed_axis
 from elvis_mjx.config import Config
 from elvis_mjx.placement import make_mesh, make_shard
 from elvis_mjx.rollout import check_seed_index, make_evaluate, make_random_return
+from elvis_mjx.run_chunk import make_run_chunk
 from elvis_mjx.updates import make_updates
 from tasks.batched import BatchedEnv
 

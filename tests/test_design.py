@@ -49,7 +49,7 @@ def test_no_agent_imports_another_agent():
 
 
 def test_the_loop_knows_agents_only_by_their_contract():
-    for name in ("loop.py", "chunk.py"):
+    for name in ("loop.py", "chunk.py", "run_chunk.py"):
         mods = _imports(ROOT / "elvis_mjx" / name)
         inside = {m for m in mods if m.startswith("elvis_mjx.agents.") and not m.startswith("elvis_mjx.agents.base")}
         assert not inside, (name, inside)

@@ -163,6 +163,8 @@ def test_steps_that_are_not_whole_chunks_are_said_at_the_start(tmp_path, capsys)
     rc, out, _ = _main([f"--logdir={tmp_path / 'run'}", "--steps=150", "--dry-run"], capsys)
     assert rc == 0 and "--steps 150 rounds up to 200 agent steps" in out and "(--chunk-steps)" in out, out
     assert "would train 200 agent steps" in out
+    # TINY's 50 seed steps end inside the first chunk; its seed pretraining runs after that chunk.
+    assert "the seed phase lasts 100 agent steps, not --train.seed-steps 50" in out
     rc, out, _ = _main([f"--logdir={tmp_path / 'run'}", "--steps=200", "--dry-run"], capsys)
     assert rc == 0 and "rounds up" not in out
 

@@ -146,8 +146,8 @@ def test_mppi_warm_start_and_policy_candidates():
 def test_tdmpc2_trains_end_to_end_in_the_tiny_preset(cache_env, tmp_path):
     logdir = tmp_path / "td"
     # TD-MPC2's conv stack takes the task's own 64x64 frames.
-    # One chunk: the seed phase, then updates, then the final eval and checkpoint.
-    args = [f"--logdir={logdir}", "--steps=100", "--agent=tdmpc2", "--video=false", "--env.image-size=0"]
+    # Two chunks: the seed phase, then the seed pretraining and updates, the final eval and checkpoint.
+    args = [f"--logdir={logdir}", "--steps=200", "--agent=tdmpc2", "--video=false", "--env.image-size=0"]
     assert run_train(args) == 0
     rows = [json.loads(line) for line in (logdir / "metrics.jsonl").read_text().splitlines()]
     trained = [r for r in rows if r.get("train/update_phases", 0) > 0]
@@ -155,7 +155,7 @@ def test_tdmpc2_trains_end_to_end_in_the_tiny_preset(cache_env, tmp_path):
     for k in ("loss/consistency", "loss/reward", "loss/value", "loss/actor"):
         assert all(np.isfinite(r[k]) for r in trained), k
     assert all(r["train/nonfinite_wm"] == 0 and r["train/nonfinite_actor"] == 0 for r in trained)
-    assert rows[-1]["step"] == 100 and np.isfinite(rows[-1]["eval/return_mean"])
+    assert rows[-1]["step"] == 200 and np.isfinite(rows[-1]["eval/return_mean"])
     ro = np.load(sorted((logdir / "rollouts").glob("*.npz"))[-1])
     assert ro["mean"].shape[1:] == (1, 3, 2)  # one mode, horizon 3, the toy task's two actions
     assert "recon" not in ro and "imagined" not in ro  # no decoder: it reports no images
