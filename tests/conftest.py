@@ -39,6 +39,9 @@ TINY_RUN_GROUP = ("test_sigterm_checkpoints_at_the_chunk_boundary_and_resumes",)
 
 
 def pytest_collection_modifyitems(config, items):
+    # The longest tests (marked slow) first: xdist hands out work in this order, and a long test
+    # handed out last would hold its worker while the other one idles.
+    items.sort(key=lambda item: "slow" not in item.keywords)
     for item in items:
         if "full_run" in item.fixturenames or item.name.startswith(TINY_RUN_GROUP):
             item.add_marker(pytest.mark.xdist_group("tiny_run"))

@@ -205,6 +205,7 @@ HOOKS = (
 )
 
 
+@pytest.mark.slow
 def test_kill_resume_soak_ends_as_the_uninterrupted_run(cache_env, tmp_path):
     """Four SIGKILLs in a seeded random order (inside a chunk, inside an evaluation, before a
     checkpoint's arrays, between its arrays and its manifest), each followed by --resume: the run
