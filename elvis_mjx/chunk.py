@@ -153,7 +153,7 @@ def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, hos
     host updates the update phases due are only counted (run_chunk runs them after the scan).
 
     With `cfg.seeds` > 1 the per-seed work (envs, acting, replay, updates) is vmapped over the seed
-    axis, while the schedule (seed phase, pretraining, update phases) is decided once for all seeds
+    axis, while the schedule (seed phase, update phases) is decided once for all seeds
     from the shared counters: every seed's replay fills in step with the others, so the decisions
     stay `lax.cond`s (vmapping a cond on a per-seed predicate would run both branches)."""
     seq_len = agent.seq_len

@@ -23,12 +23,31 @@ from elvis_mjx.config import Config
 from elvis_mjx.updates import Updates
 
 
+def make_host_loop(seeds: int) -> Callable:
+    """host_loop(once_jit, agent_state, replay, key, fold, n) -> (agent_state, replay, [metrics]):
+    n top-level calls of a jitted update, with the keys split(fold_in(key, fold), n) (each seed's
+    own in a multi-seed run); eager, since n changes from call to call."""
+    per_seed = seed_axis(seeds)
+
+    def host_loop(once_jit, agent_state, replay, key, fold: int, n: int):
+        keys = per_seed(lambda k: jax.random.split(jax.random.fold_in(k, fold), max(n, 1)))(
+            key
+        )  # [n, 2] / [seeds, n, 2]
+        metrics = []
+        for i in range(n):
+            agent_state, replay, m = once_jit(agent_state, replay, keys[:, i] if seeds > 1 else keys[i])
+            metrics.append(m)
+        return agent_state, replay, metrics
+
+    return host_loop
+
+
 def make_pretrain(cfg: Config, agent: Agent, updates: Updates, host_updates: bool) -> Callable:
     """pretrain(carry) -> (carry, updates run): the seed pretraining if it is due (the seed phase's
     agent steps taken, not pretrained yet, `seq_len` rows in the replay), else the carry as it is.
     Its `n` updates of `agent.pretrain` take the keys an in-scan phase of them would (from the
     carry's key, folded with 2): top-level calls with host updates, one jitted phase otherwise."""
-    n, per_seed = cfg.pretrain_update_count, seed_axis(cfg.seeds)
+    n, per_seed, host_loop = cfg.pretrain_update_count, seed_axis(cfg.seeds), make_host_loop(cfg.seeds)
     once_jit = jax.jit(per_seed(lambda st, rb, k: updates.once(st, rb, k, agent.pretrain)), donate_argnums=(0, 1))
     phase_jit = jax.jit(
         per_seed(lambda st, rb, k: updates.phase(st, rb, k, n, agent.pretrain)[:2]), donate_argnums=(0, 1)
@@ -40,14 +59,11 @@ def make_pretrain(cfg: Config, agent: Agent, updates: Updates, host_updates: boo
             return carry, 0
         if int(jnp.min(replay_size(carry.replay))) < agent.seq_len:
             return carry, 0  # the replay holds no whole window yet: random acting goes on
-        key = per_seed(lambda k: jax.random.fold_in(k, 2))(carry.key)
-        agent_state, replay = carry.agent, carry.replay
-        if host_updates:
-            keys = per_seed(lambda k: jax.random.split(k, n))(key)  # as the phase splits its key
-            for i in range(n):
-                agent_state, replay, _ = once_jit(agent_state, replay, keys[:, i] if cfg.seeds > 1 else keys[i])
+        if host_updates:  # the keys the phase would split its key into
+            agent_state, replay, _ = host_loop(once_jit, carry.agent, carry.replay, carry.key, 2, n)
         else:
-            agent_state, replay = phase_jit(agent_state, replay, key)
+            key = per_seed(lambda k: jax.random.fold_in(k, 2))(carry.key)
+            agent_state, replay = phase_jit(carry.agent, carry.replay, key)
         # The flag keeps its placement on the run's mesh: the chunk's program is traced for that type.
         done = jax.device_put(np.bool_(True), carry.pretrained.sharding)
         return carry.replace(agent=agent_state, replay=replay, pretrained=done), n
@@ -60,7 +76,7 @@ def make_run_chunk(cfg: Config, agent: Agent, chunk: Callable, updates: Updates,
     chunk (donating its carry), then, with host updates, the update phases that fell due in it as
     top-level jitted updates. Summary values are floats, or lists of one float per seed in a
     multi-seed run."""
-    per_seed = seed_axis(cfg.seeds)
+    per_seed, host_loop = seed_axis(cfg.seeds), make_host_loop(cfg.seeds)
     pretrain = make_pretrain(cfg, agent, updates, host_updates)
     chunk_jit = jax.jit(chunk, donate_argnums=0)
     update_jit = jax.jit(per_seed(updates.once), donate_argnums=(0, 1))
@@ -72,12 +88,7 @@ def make_run_chunk(cfg: Config, agent: Agent, chunk: Callable, updates: Updates,
         if host_updates:
             n = int(out.update_phases) * cfg.train.updates_per_train
             # Keys from the carry's key (already advanced by the chunk): resumes stay exact.
-            split = lambda k: jax.random.split(jax.random.fold_in(k, 1), max(n, 1))
-            keys = per_seed(split)(carry.key)  # [n, 2], or [seeds, n, 2]; eager: n changes by chunk
-            agent_state, replay, metrics = carry.agent, carry.replay, []
-            for i in range(n):
-                agent_state, replay, m = update_jit(agent_state, replay, keys[:, i] if cfg.seeds > 1 else keys[i])
-                metrics.append(m)
+            agent_state, replay, metrics = host_loop(update_jit, carry.agent, carry.replay, carry.key, 1, n)
             carry = carry.replace(agent=agent_state, replay=replay)
             if metrics:
                 summary.update({k: jnp.mean(jnp.stack([m[k] for m in metrics]), 0) for k in updates.names})
