@@ -14,8 +14,14 @@ if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then
   fi
 fi
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
-# Byte-compiled at install (pip's default): with PYTHONDONTWRITEBYTECODE set, as on the development
-# machine, nothing is compiled later, and every process would compile jax from source on import.
-.venv/bin/python -m pip install -q -e ".[test]"
+# Byte-compiled at install: with PYTHONDONTWRITEBYTECODE set, as on the development machine, nothing
+# is compiled later, and every process would compile jax from source on import. uv (a pip package)
+# resolves the same versions as pip and installs them in 28 s instead of 66 on the 2-core machine
+# (docs/BENCHMARKS.md, "The test suite's time"); pip is the fallback where uv cannot be had.
+if ! { .venv/bin/python -m pip install -q uv &&
+  .venv/bin/python -m uv pip install -q --python .venv/bin/python --compile-bytecode -e ".[test]"; }; then
+  echo "setup: uv failed, installing with pip" >&2
+  .venv/bin/python -m pip install -q --upgrade pip
+  .venv/bin/python -m pip install -q -e ".[test]"
+fi
 echo "setup: ok ($(.venv/bin/python -c 'import jax; print("jax", jax.__version__)'))"

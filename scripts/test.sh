@@ -11,5 +11,19 @@ export MUJOCO_GL="${MUJOCO_GL:-osmesa}" JAX_PLATFORMS="${JAX_PLATFORMS:-cpu}"
 # not). No cache: its verdicts on import order can outlive the modules they were based on.
 .venv/bin/ruff check --no-cache .
 .venv/bin/ruff format --no-cache --check .
-.venv/bin/python -m mypy --no-incremental  # the settings and the files: pyproject.toml, [tool.mypy]
-exec .venv/bin/python -m pytest -q -n "${TEST_WORKERS:-2}" --dist loadgroup "$@"
+# The type check runs beside the tests (it is single-threaded and takes ~14 s); its verdict is
+# printed and counted after them. The settings and the files: pyproject.toml, [tool.mypy].
+typed=$(mktemp)
+.venv/bin/python -m mypy --no-incremental >"$typed" 2>&1 &
+mypy_pid=$!
+rc=0
+.venv/bin/python -m pytest -q -n "${TEST_WORKERS:-2}" --dist loadgroup "$@" || rc=$?
+if wait "$mypy_pid"; then
+  tail -1 "$typed"
+else
+  cat "$typed" >&2
+  echo "test.sh: the type check failed" >&2
+  rc=1
+fi
+rm -f "$typed"
+exit "$rc"

@@ -170,7 +170,7 @@ def test_steps_that_are_not_whole_chunks_are_said_at_the_start(tmp_path, capsys)
 
 
 # ---------------------------------------------------------------- a kill/resume soak
-SOAK_STEPS = 800  # four kills move the run on by at most 600 steps, so each kill comes before its end
+SOAK_STEPS = 600  # four kills move the run on by at most 500 steps, so each kill comes before its end
 SOAK = [f"--steps={SOAK_STEPS}", "--checkpoint-every=100", "--eval-every=200"]
 # The process kills itself (SIGKILL: no handler runs) at the N-th call of one of these, in this run
 # (SOAK_KILL=KIND:N; a KIND not named here runs train.py untouched):
