@@ -47,7 +47,16 @@ class PlannerConfig:
     max_std: float = 1.0  # largest planner std
     policy_samples_min: int = 6  # actor candidates in the first mode (the reference's num_pi_trajs)
     policy_samples_max: int = 58  # actor candidates in the last mode (spread linearly; reference: samples - 6)
-    select: str = "mean"  # action: mean (first action of the best mode's mean, the paper's) | gumbel (reference)
+    select: str = "mean"
+    """action: mean (first action of the best mode's mean, the paper's) | gumbel (the reference code's: a
+    Gumbel-max draw among every mode's elites, p ∝ exp(G - max G), and its first action)"""
+    weights: str = "paper"
+    """each mode's weights over its elites: paper (softmax((1/τ) G/(G* + δ)), G* the best of all modes) |
+    reference (the reference code's softmax(τ G), τ = `temperature` as a multiplier)"""
+    init: str = "blend"
+    """each mode's starting mean: blend (the paper's α_m-blend of the actor's prior with the shifted warm
+    start, uniform random at an episode's first plan) | shift (the reference code's: the shifted warm start
+    with its last step 0, all zeros at an episode's first plan; the actor enters as candidates only)"""
     top_k: int = 8  # best samples kept per step for the viewer
     reuse_policy_scores: bool = True  # score the actor's candidates once per call, not per iteration
     uncertainty_bonus: float = 0.01
@@ -66,8 +75,13 @@ class PlannerConfig:
             raise ValueError("planner temperature must be > 0")
         if not 0 < self.min_std <= self.max_std:
             raise ValueError("need 0 < min_std <= max_std")
-        if self.select not in ("mean", "gumbel"):
-            raise ValueError(f"select must be 'mean' or 'gumbel', got {self.select!r}")
+        for name, allowed in (
+            ("select", ("mean", "gumbel")),
+            ("weights", ("paper", "reference")),
+            ("init", ("blend", "shift")),
+        ):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         if self.policy_samples_max > self.samples or self.policy_samples_min > self.policy_samples_max:
             raise ValueError(
                 f"need policy_samples_min ({self.policy_samples_min}) <= policy_samples_max "
@@ -110,8 +124,11 @@ def next_state(result: PlanResult) -> PlannerState:
     return PlannerState(shift(result.mean), jnp.bool_(True))
 
 
-def mode_weights(scores: jax.Array, temperature: float, delta: float) -> jax.Array:
-    """scores [M, K] -> within-mode weights [M, K] relative to the global best (guarded)."""
+def mode_weights(scores: jax.Array, temperature: float, delta: float, kind: str = "paper") -> jax.Array:
+    """scores [M, K] -> within-mode weights [M, K]: relative to the global best (guarded; `paper`), or
+    softmax(temperature * G) within each mode (`reference`)."""
+    if kind == "reference":
+        return jax.nn.softmax(temperature * scores, axis=-1)
     g_star = jnp.max(scores)
     z = (scores - g_star) / (jnp.abs(g_star) + delta) / temperature
     return jax.nn.softmax(z, axis=-1)
@@ -148,8 +165,12 @@ class Iterate(struct.PyTreeNode):
 
 def initial_means(state: PlannerState, prior_actions: jax.Array, key: jax.Array, cfg: PlannerConfig) -> jax.Array:
     """Each mode's starting mean [M, H, A]: its α-blend of the actor's prior a^π [H, A] with its own
-    warm-started mean (uniform random ones before the first plan of an episode)."""
+    warm-started mean (uniform random ones before the first plan of an episode); with `init` shift, the
+    warm-started mean alone with its last step 0 (zeros before the first plan)."""
     a_dim = prior_actions.shape[-1]
+    if cfg.init == "shift":
+        # state.mean is already shifted (its last step repeated): the reference starts that step at 0.
+        return jnp.where(state.initialised, state.mean.at[:, -1].set(0.0), 0.0)
     rand = jax.random.uniform(key, (cfg.modes, cfg.horizon, a_dim), minval=-1.0, maxval=1.0)
     # The random part is each mode's own warm-started mean once one exists (modes keep identity).
     base = jnp.where(state.initialised, state.mean, rand)
@@ -182,7 +203,7 @@ def make_iteration(score_fn: Callable, cfg: PlannerConfig, a_dim: int, policy_sa
         else:
             scores = score_fn(flat).reshape(m, k)
         scores = jnp.where(jnp.isfinite(scores), scores, -jnp.inf)
-        w = mode_weights(_elite_scores(scores, cfg.elites), cfg.temperature, cfg.delta)
+        w = mode_weights(_elite_scores(scores, cfg.elites), cfg.temperature, cfg.delta, cfg.weights)
         new_mean = jnp.einsum("mk,mkha->mha", w, samples)
         var = jnp.einsum("mk,mkha->mha", w, (samples - new_mean[:, None]) ** 2) + cfg.eps
         new_std = jnp.clip(jnp.sqrt(var), cfg.min_std, cfg.max_std)
@@ -192,19 +213,21 @@ def make_iteration(score_fn: Callable, cfg: PlannerConfig, a_dim: int, policy_sa
 
 
 def select_action(it: Iterate, best_mode, k_sel, k_noise, cfg: PlannerConfig, explore_std: float) -> jax.Array:
-    """The executed action [A]: the best mode's mean first action (`select` mean) or a Gumbel-max
-    pick among its elites (reference code), plus exploration noise, clipped to [-1, 1]."""
+    """The executed action [A]: the best mode's mean first action (`select` mean), or (reference code)
+    the first action of one elite drawn among every mode's last-iteration elites with p ∝ exp(G - max G)
+    (Gumbel-max over the raw scores), plus exploration noise with the chosen mode's first-step std
+    (`explore_std` < 0) or a fixed std, clipped to [-1, 1]."""
+    mode = best_mode
     if cfg.select == "mean":
         action = it.mean[best_mode, 0]
     else:
-        # Reference code: sample among the best mode's elites, Gumbel-max over tempered scores.
         k = cfg.samples
-        top_s, top_i = jax.lax.top_k(it.scores[best_mode], min(cfg.elites or k, k))
-        z = (top_s - top_s[0]) / (jnp.abs(top_s[0]) + cfg.delta) / cfg.temperature
-        pick = jnp.argmax(z + jax.random.gumbel(k_sel, z.shape))
-        action = it.samples[best_mode, top_i[pick], 0]
+        top_s, top_i = jax.lax.top_k(it.scores, min(cfg.elites or k, k))  # [M, E] per mode
+        pick = jnp.argmax(top_s.reshape(-1) + jax.random.gumbel(k_sel, (top_s.size,)))
+        mode, elite = pick // top_s.shape[1], pick % top_s.shape[1]
+        action = it.samples[mode, top_i[mode, elite], 0]
     if explore_std != 0:
-        noise_std = it.std[best_mode, 0] if explore_std < 0 else explore_std
+        noise_std = it.std[mode, 0] if explore_std < 0 else explore_std
         action = action + noise_std * jax.random.normal(k_noise, action.shape)
     return jnp.clip(action, -1.0, 1.0)
 

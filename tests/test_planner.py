@@ -7,8 +7,19 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
-from elvis_mjx.planner import PlannerConfig, PlannerState, mode_weights, next_state, plan, shift
+from elvis_mjx.planner import (
+    Iterate,
+    PlannerConfig,
+    PlannerState,
+    initial_means,
+    mode_weights,
+    next_state,
+    plan,
+    select_action,
+    shift,
+)
 
 # The analytic objectives have no actor to propose candidates.
 NO_ACTOR = dict(policy_samples_min=0, policy_samples_max=0)
@@ -112,6 +123,67 @@ def test_gumbel_selection_returns_an_elite_first_action():
     cfg = PlannerConfig(horizon=2, modes=2, samples=32, iterations=4, select="gumbel", elites=4, **NO_ACTOR)
     res = plan(bimodal, PlannerState.create(cfg, 1), jnp.zeros((2, 1)), jax.random.PRNGKey(5), cfg)
     assert float(bump(res.action[0])) > 0.5
+
+
+def test_reference_weights_are_the_reference_codes_formula():
+    """`weights="reference"`: within each mode, exp(τ (G - max G)) over its elites, normalised (the
+    reference's DMPC._plan, τ a multiplier), against a numpy loop; -inf (a non-elite) weighs 0."""
+    scores = np.array([[3.0, 1.0, -np.inf, 2.5], [-4.0, -6.0, -5.0, -np.inf]], np.float32)
+    tau = 0.5
+    want = np.zeros_like(scores)
+    for m in range(2):
+        finite = np.isfinite(scores[m])
+        e = np.exp(tau * (scores[m][finite] - scores[m][finite].max()))
+        want[m][finite] = e / e.sum()
+    got = np.asarray(mode_weights(jnp.asarray(scores), tau, 1e-6, "reference"))
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
+    # The paper's weights differ on the same scores (relative to the global best 3.0).
+    assert not np.allclose(np.asarray(mode_weights(jnp.asarray(scores), tau, 1e-6)), want)
+
+
+def test_gumbel_selection_draws_among_every_modes_elites_with_the_reference_probabilities():
+    """`select="gumbel"`: the executed first action is one elite's (the top `elites` of each mode's
+    last scores), drawn with p ∝ exp(G - max G) over every mode's elites (the reference's
+    gumbel_softmax_sample over E x G x K); 20,000 draws against those probabilities."""
+    cfg = PlannerConfig(horizon=2, modes=2, samples=4, iterations=1, elites=2, select="gumbel", **NO_ACTOR)
+    scores = jnp.array([[0.0, 1.0, -3.0, 0.5], [2.0, -1.0, 1.5, -2.0]])
+    # Sample k of mode m has the first action 10 m + k, so the action names the pick.
+    first = (10 * jnp.arange(2)[:, None] + jnp.arange(4)[None]).astype(jnp.float32)
+    samples = jnp.zeros((2, 4, 2, 1)).at[:, :, 0, 0].set(first)
+    it = Iterate(jnp.zeros((2, 2, 1)), jnp.full((2, 2, 1), 0.3), samples, scores)
+    keys = jax.random.split(jax.random.PRNGKey(0), 20_000)
+    # The clip to [-1, 1] would fold the names: scale them down, and read them back.
+    small = it.replace(samples=samples / 100)
+    draw = jax.jit(jax.vmap(lambda k: select_action(small, jnp.int32(0), k, k, cfg, 0.0)))
+    picks = np.rint(np.asarray(draw(keys))[:, 0] * 100).astype(int)
+    elites = {1: 1.0, 3: 0.5, 10: 2.0, 12: 1.5}  # the top 2 of each mode, named 10 m + k
+    z = np.exp(np.array(list(elites.values())) - 2.0)
+    want = z / z.sum()
+    got = np.array([np.mean(picks == name) for name in elites])
+    assert set(np.unique(picks)) <= set(elites), np.unique(picks)
+    np.testing.assert_allclose(got, want, atol=0.012)
+
+
+def test_shift_init_starts_from_zero_then_from_the_shifted_mean_with_its_last_step_zero():
+    """`init="shift"` (the reference's): zeros at an episode's first plan, then the warm start with its
+    last step 0, whatever the actor's prior; `blend` mixes the prior in by α_m."""
+    cfg = PlannerConfig(horizon=3, modes=2, samples=4, init="shift", **NO_ACTOR)
+    prior = jnp.full((3, 1), 0.7)
+    key = jax.random.PRNGKey(0)
+    fresh = PlannerState.create(cfg, 1)
+    np.testing.assert_array_equal(np.asarray(initial_means(fresh, prior, key, cfg)), 0.0)
+    warm = PlannerState(shift(jnp.arange(6.0).reshape(2, 3, 1) / 10), jnp.bool_(True))
+    got = np.asarray(initial_means(warm, prior, key, cfg))[..., 0]
+    np.testing.assert_allclose(got, [[0.1, 0.2, 0.0], [0.4, 0.5, 0.0]], atol=1e-7)
+    blend = np.asarray(initial_means(warm, prior, key, PlannerConfig(horizon=3, modes=2, samples=4, **NO_ACTOR)))
+    alphas = np.array([0.25, 0.75])[:, None]
+    np.testing.assert_allclose(blend[..., 0], alphas * 0.7 + (1 - alphas) * np.asarray(warm.mean)[..., 0], atol=1e-6)
+
+
+@pytest.mark.parametrize("field", ["select", "weights", "init"])
+def test_unknown_planner_variant_is_a_clear_error(field):
+    with pytest.raises(ValueError, match=f"{field} must be one of"):
+        PlannerConfig(**{field: "nope"})
 
 
 def test_policy_scores_once_per_call_equal_scoring_them_every_iteration():
