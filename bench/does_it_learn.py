@@ -28,6 +28,7 @@ DIAG = (
     ("train/actor_std", "std"),
     ("train/advantage_mean", "adv mean"),
     ("train/actor_at_bound", "at bound"),
+    ("train/action_at_bound", "acted at bound"),
 )
 
 

@@ -62,6 +62,9 @@ class StepOutput(struct.PyTreeNode):
     ep_return_sum: jax.Array  # returns of the episodes that ended, summed
     ep_count: jax.Array  # episodes that ended
     reward_mean: jax.Array  # mean reward over the envs
+    acted: jax.Array  # 1 where the agent chose the actions (0 in the seed phase's random acting)
+    action_at_bound: jax.Array  # fraction of envs whose executed action is ±1 in some dimension
+    action_abs: jax.Array  # mean |a| of the executed actions over envs and dimensions
     metrics: dict[str, jax.Array]  # the update phase's metrics (zeros when none ran or host updates)
 
 
@@ -124,6 +127,9 @@ def make_seed_step(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates,
             ep_return_sum=jnp.sum(jnp.where(finished, new_env.metrics["episode_return"], 0.0)),
             ep_count=jnp.sum(finished.astype(jnp.float32)),
             reward_mean=jnp.mean(new_env.reward),
+            acted=1.0 - plan.seed_phase.astype(jnp.float32),
+            action_at_bound=jnp.mean(jnp.any(jnp.abs(action) >= 1.0 - 1e-6, -1).astype(jnp.float32)),
+            action_abs=jnp.mean(jnp.abs(action)),
             metrics=metrics,
         )
         return SeedStep(new_env, act_state, replay, agent_state, key), out
@@ -141,6 +147,10 @@ def make_summarize(updates: Updates) -> Callable:
         summary["train/episodes"] = episodes
         summary["train/episode_return"] = jnp.sum(outs.ep_return_sum) / jnp.maximum(episodes, 1.0)
         summary["train/reward_mean"] = jnp.mean(outs.reward_mean)
+        # What the agent itself did to the envs (a planner that keeps choosing bang-bang sequences shows here).
+        acted = jnp.maximum(jnp.sum(outs.acted), 1.0)
+        summary["train/action_at_bound"] = jnp.sum(outs.action_at_bound * outs.acted) / acted
+        summary["train/action_abs"] = jnp.sum(outs.action_abs * outs.acted) / acted
         summary["train/updates_skipped_total"] = agent_state.skipped.astype(jnp.float32)
         summary["train/nonfinite_env_resets"] = jnp.sum(env_state.metrics["nonfinite"])
         return summary

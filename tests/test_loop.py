@@ -318,6 +318,8 @@ def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_en
     assert not bool(carry.pretrained)
     carry, summary = tr.run_chunk(carry)  # 80 agent steps (20 rows, a window of 16): the seed phase alone
     assert int(carry.agent.updates) == 0 and not bool(carry.pretrained) and summary["train/pretrain_updates"] == 0
+    # The acting statistics leave out the seed phase's random actions.
+    assert summary["train/action_at_bound"] == 0.0 and summary["train/action_abs"] == 0.0
     wm_before = jax.tree.map(np.asarray, carry.agent.params["wm"])
     actor_before = jax.tree.map(np.asarray, carry.agent.params["actor"])
     carry, summary = tr.run_chunk(carry)  # it starts with the pretraining, then the policy acts
@@ -329,6 +331,14 @@ def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_en
     )
     assert moved(carry.agent.params["wm"], wm_before) > 0
     assert moved(carry.agent.params["actor"], actor_before) == 0.0  # world model only
+    # The untrained actor acted in all 20 loop steps x 4 envs: mean ~0 (its last layer is scaled by 0.01),
+    # std sigma = 0.9 sigmoid(2) + 0.1, each component bounded onto [-1, 1]. The chunk's acting
+    # statistics against that Gaussian's (80 draws per dimension: ~3 standard errors of slack).
+    sigma = 0.9 / (1 + np.exp(-2.0)) + 0.1
+    x = np.random.default_rng(0).normal(0.0, sigma, (200_000, tr.env.action_size))
+    at_bound = np.mean(np.any(np.abs(x) >= 1.0, -1))
+    assert abs(summary["train/action_at_bound"] - at_bound) < 3 * np.sqrt(at_bound * (1 - at_bound) / 80)
+    assert abs(summary["train/action_abs"] - np.mean(np.minimum(np.abs(x), 1.0))) < 0.07
     # Acting (the 20 steps after the seed phase) stored non-zero beliefs; the updates rewrote their rows.
     assert float(jnp.abs(carry.replay.data.belief_deter.astype(jnp.float32)).max()) > 0
 
