@@ -57,6 +57,9 @@ class PlannerConfig:
     """each mode's starting mean: blend (the paper's α_m-blend of the actor's prior with the shifted warm
     start, uniform random at an episode's first plan) | shift (the reference code's: the shifted warm start
     with its last step 0, all zeros at an episode's first plan; the actor enters as candidates only)"""
+    sample_latents: bool = False
+    """roll candidates out on sampled latents (the reference code's) instead of the latents' mode, with
+    which every candidate of a call sees the same imagined dynamics; one key per call either way"""
     top_k: int = 8  # best samples kept per step for the viewer
     reuse_policy_scores: bool = True  # score the actor's candidates once per call, not per iteration
     uncertainty_bonus: float = 0.01

@@ -207,6 +207,31 @@ def test_planner_uncertainty_bonus_adds_the_depth_weighted_gate_signal():
     assert np.ptp(expect) > 0
 
 
+def test_planner_score_on_sampled_latents_is_the_return_of_that_sampled_rollout():
+    """`sample_latents` (the reference's): a candidate's score is G_0 of the prior rollout with its
+    latents drawn by the call's key, the same at every call with that key, not the mode's score."""
+    from elvis_mjx.agents.learner import make_learner
+    from elvis_mjx.agents.policy import make_world_model_score
+    from elvis_mjx.rssm import features, imagine_actions
+
+    agent = make_learner(TINY, TINY_AC)
+    st = agent.init(jax.random.PRNGKey(0))
+    params = jax.tree.map(lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(5), x.shape), st.params)
+    belief = jax.tree.map(lambda x: x[0], initial_belief(TINY, (1,)))
+    acts = jax.random.uniform(jax.random.PRNGKey(1), (7, 6, 2), minval=-1, maxval=1)
+    key = jax.random.PRNGKey(2)
+    score = make_world_model_score(agent.nets, params, st.norms, belief, key, mode=False)
+    sampled = np.asarray(score(acts))
+    start = jax.tree.map(lambda x: jnp.broadcast_to(x, (7,) + x.shape), belief)
+    traj = imagine_actions(agent.nets.wm, params["wm"], start, jnp.swapaxes(acts, 0, 1), key, mode=False)
+    want = np.asarray(ac.imagined_return(agent.nets, params, features(traj), st.norms.lam).ret[0])
+    np.testing.assert_allclose(sampled, want, rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(score(acts)), sampled)
+    at_mode = np.asarray(make_world_model_score(agent.nets, params, st.norms, belief, key)(acts))
+    other = make_world_model_score(agent.nets, params, st.norms, belief, jax.random.PRNGKey(3), mode=False)
+    assert np.abs(sampled - at_mode).max() > 1e-3 and np.abs(sampled - np.asarray(other(acts))).max() > 1e-3
+
+
 def test_scan_unroll_changes_no_number():
     """--wm.unroll only changes the loop structure: the same update, the same metrics."""
     from elvis_mjx.agents.learner import make_learner

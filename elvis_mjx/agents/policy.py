@@ -6,7 +6,7 @@
 The planner's score of an action sequence is the shared UCB-gated λ-return G_0 of the world
 model's prior rollout along it (`actor_critic.imagined_return`, the same code the critics learn
 from); latents are taken at their mode during planning so that all candidates of one call are
-compared on the same imagined dynamics.
+compared on the same imagined dynamics (`--planner.sample-latents` samples them, as the reference does).
 """
 
 from __future__ import annotations
@@ -39,9 +39,17 @@ def init_act_state(nets: ac.Nets, plan_cfg: mppi.PlannerConfig, num_envs: int) -
 
 
 def make_world_model_score(
-    nets: ac.Nets, params, norms: ac.ACNorms, belief: Belief, key, bonus: float = 0.0, depth: float = 0.97
+    nets: ac.Nets,
+    params,
+    norms: ac.ACNorms,
+    belief: Belief,
+    key,
+    bonus: float = 0.0,
+    depth: float = 0.97,
+    mode: bool = True,
 ):
-    """score_fn(actions [N, H, A]) -> G_0 [N] from one env's belief [..].
+    """score_fn(actions [N, H, A]) -> G_0 [N] from one env's belief [..], rolled out on the latents'
+    mode (`mode`) or on latents sampled with `key` (the same draws at every call of score_fn).
 
     bonus > 0 (training only, the reference's `unc_beta` with `gamma_depth`) adds
     bonus * Σ_t depth^t norm_t over the states s_0..s_{H-1}: optimism where the critics' gate signal
@@ -51,7 +59,7 @@ def make_world_model_score(
     def score(actions):
         n, h = actions.shape[:2]
         start = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), belief)
-        traj = imagine_actions(nets.wm, params["wm"], start, jnp.swapaxes(actions, 0, 1), key, mode=True)
+        traj = imagine_actions(nets.wm, params["wm"], start, jnp.swapaxes(actions, 0, 1), key, mode=mode)
         imag = ac.imagined_return(nets, params, features(traj), norms.lam)
         ret, norm = imag.ret, imag.norm
         if bonus:
@@ -61,16 +69,17 @@ def make_world_model_score(
     return score
 
 
-def actor_prior(nets: ac.Nets, params, belief: Belief, horizon: int, key, num: int = 0):
+def actor_prior(nets: ac.Nets, params, belief: Belief, horizon: int, key, num: int = 0, mode: bool = True):
     """The actor's H-step proposal from `belief`: its mean sequence [H, A] along the imagined rollout
-    and `num` sampled sequences [num, H, A] (policy candidates for the planner)."""
+    and `num` sampled sequences [num, H, A] (policy candidates for the planner), on the latents' mode
+    or (`mode` false) on sampled latents."""
 
     def rollout(b, k, sample):
         def step(carry, kk):
             bb = carry
             mean, std = nets.actor.apply(params["actor"], features(bb))
             a = ac.sample_action(mean, std, kk).action if sample else mean
-            return nets.wm.apply(params["wm"], bb, a, kk, True, method=WorldModel.img_step), a
+            return nets.wm.apply(params["wm"], bb, a, kk, mode, method=WorldModel.img_step), a
 
         _, acts = jax.lax.scan(step, b, jax.random.split(k, horizon), unroll=nets.wm_cfg.unroll)
         return acts
@@ -98,14 +107,17 @@ def plan_one(
     `policy_samples_max`, its sampled candidates) scored by the world model's λ-return."""
     n_pol = plan_cfg.policy_samples_max
     k_prior, k_score, k_p = jax.random.split(key, 3)
-    prior, pol = actor_prior(nets, params, belief, plan_cfg.horizon, k_prior, n_pol * plan_cfg.modes if n_pol else 0)
+    mode = not plan_cfg.sample_latents
+    prior, pol = actor_prior(
+        nets, params, belief, plan_cfg.horizon, k_prior, n_pol * plan_cfg.modes if n_pol else 0, mode
+    )
     if pol is not None:
         # [M * n_pol, H, A] -> [M, K, H, A]; the planner's mask picks each mode's first few.
         pol = pol.reshape((plan_cfg.modes, n_pol) + pol.shape[1:])
         pad = jnp.zeros((plan_cfg.modes, plan_cfg.samples - n_pol) + pol.shape[2:])
         pol = jnp.concatenate([pol, pad], 1)
     bonus = plan_cfg.uncertainty_bonus if stochastic else 0.0
-    score = make_world_model_score(nets, params, norms, belief, k_score, bonus, plan_cfg.bonus_depth)
+    score = make_world_model_score(nets, params, norms, belief, k_score, bonus, plan_cfg.bonus_depth, mode)
     return mppi.plan(score, pstate, prior, k_p, plan_cfg, policy_samples=pol, explore_std=explore_std)
 
 
