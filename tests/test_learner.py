@@ -5,6 +5,7 @@ windows from stored beliefs and their write-back."""
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -15,9 +16,11 @@ import pytest
 from elvis_mjx import actor_critic as ac
 from elvis_mjx import replay as buffer
 from elvis_mjx.rssm import (
+    Belief,
     WorldModel,
     WorldModelConfig,
     features,
+    imagine_actions,
     init_world_model,
     initial_belief,
     stored_belief,
@@ -182,54 +185,65 @@ def test_write_latents_puts_each_posterior_before_the_next_row():
     assert dataclasses.is_dataclass(out)
 
 
-def test_planner_uncertainty_bonus_adds_the_depth_weighted_gate_signal():
-    """Training-time optimism (reference unc_beta, gamma_depth): score + b Σ_t 0.97^t norm_t."""
+class ScoreCase(NamedTuple):
+    """A planner score's inputs: TINY's agent with perturbed parameters (critics that disagree, so
+    the gate signal varies across states), one env's initial belief, 7 random 6-step sequences, a key,
+    and the rollout of those sequences from that belief."""
+
+    nets: ac.Nets
+    params: dict
+    norms: ac.ACNorms
+    belief: Belief
+    acts: jax.Array
+    key: jax.Array
+
+    def score(self, key=None, **kw):
+        from elvis_mjx.agents.policy import make_world_model_score
+
+        fn = make_world_model_score(
+            self.nets, self.params, self.norms, self.belief, self.key if key is None else key, **kw
+        )
+        return np.asarray(fn(self.acts))
+
+    def rollout(self, mode: bool):
+        start = jax.tree.map(lambda x: jnp.broadcast_to(x, (7,) + x.shape), self.belief)
+        acts = jnp.swapaxes(self.acts, 0, 1)
+        return features(imagine_actions(self.nets.wm, self.params["wm"], start, acts, self.key, mode=mode))
+
+
+def _score_case() -> ScoreCase:
     from elvis_mjx.agents.learner import make_learner
-    from elvis_mjx.agents.policy import make_world_model_score
-    from elvis_mjx.rssm import features, imagine_actions
 
     agent = make_learner(TINY, TINY_AC)
     st = agent.init(jax.random.PRNGKey(0))
-    # Critics that disagree: perturb the heads so the gate signal varies across states.
     params = jax.tree.map(lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(5), x.shape), st.params)
     belief = jax.tree.map(lambda x: x[0], initial_belief(TINY, (1,)))
     acts = jax.random.uniform(jax.random.PRNGKey(1), (7, 6, 2), minval=-1, maxval=1)
-    key = jax.random.PRNGKey(2)
-    plain = make_world_model_score(agent.nets, params, st.norms, belief, key)(acts)
-    bonus = make_world_model_score(agent.nets, params, st.norms, belief, key, bonus=0.5, depth=0.9)(acts)
-    start = jax.tree.map(lambda x: jnp.broadcast_to(x, (7,) + x.shape), belief)
-    traj = imagine_actions(agent.nets.wm, params["wm"], start, jnp.swapaxes(acts, 0, 1), key, mode=True)
-    vals = np.asarray(ac.critic_values(agent.nets, params["critic"], features(traj)))  # [E, H+1, N]
+    return ScoreCase(agent.nets, params, st.norms, belief, acts, jax.random.PRNGKey(2))
+
+
+def test_planner_uncertainty_bonus_adds_the_depth_weighted_gate_signal():
+    """Training-time optimism (reference unc_beta, gamma_depth): score + b Σ_t 0.97^t norm_t."""
+    case = _score_case()
+    plain, bonus = case.score(), case.score(bonus=0.5, depth=0.9)
+    vals = np.asarray(ac.critic_values(case.nets, case.params["critic"], case.rollout(mode=True)))  # [E, H+1, N]
     mu, sd = vals.mean(0), vals.std(0)
     norm = (1 + sd / (np.abs(mu) + 1e-6) - 0.0) / (1.0 + 1e-6)  # spread gate, scales at offset 0 / value 1
     expect = 0.5 * np.sum(0.9 ** np.arange(6)[:, None] * norm[:6], 0)
-    np.testing.assert_allclose(np.asarray(bonus - plain), expect, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(bonus - plain, expect, rtol=1e-4, atol=1e-5)
     assert np.ptp(expect) > 0
 
 
 def test_planner_score_on_sampled_latents_is_the_return_of_that_sampled_rollout():
     """`sample_latents` (the reference's): a candidate's score is G_0 of the prior rollout with its
     latents drawn by the call's key, the same at every call with that key, not the mode's score."""
-    from elvis_mjx.agents.learner import make_learner
-    from elvis_mjx.agents.policy import make_world_model_score
-    from elvis_mjx.rssm import features, imagine_actions
-
-    agent = make_learner(TINY, TINY_AC)
-    st = agent.init(jax.random.PRNGKey(0))
-    params = jax.tree.map(lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(5), x.shape), st.params)
-    belief = jax.tree.map(lambda x: x[0], initial_belief(TINY, (1,)))
-    acts = jax.random.uniform(jax.random.PRNGKey(1), (7, 6, 2), minval=-1, maxval=1)
-    key = jax.random.PRNGKey(2)
-    score = make_world_model_score(agent.nets, params, st.norms, belief, key, mode=False)
-    sampled = np.asarray(score(acts))
-    start = jax.tree.map(lambda x: jnp.broadcast_to(x, (7,) + x.shape), belief)
-    traj = imagine_actions(agent.nets.wm, params["wm"], start, jnp.swapaxes(acts, 0, 1), key, mode=False)
-    want = np.asarray(ac.imagined_return(agent.nets, params, features(traj), st.norms.lam).ret[0])
+    case = _score_case()
+    sampled = case.score(mode=False)
+    want = np.asarray(ac.imagined_return(case.nets, case.params, case.rollout(mode=False), case.norms.lam).ret[0])
     np.testing.assert_allclose(sampled, want, rtol=1e-5, atol=1e-6)
-    np.testing.assert_array_equal(np.asarray(score(acts)), sampled)
-    at_mode = np.asarray(make_world_model_score(agent.nets, params, st.norms, belief, key)(acts))
-    other = make_world_model_score(agent.nets, params, st.norms, belief, jax.random.PRNGKey(3), mode=False)
-    assert np.abs(sampled - at_mode).max() > 1e-3 and np.abs(sampled - np.asarray(other(acts))).max() > 1e-3
+    np.testing.assert_array_equal(case.score(mode=False), sampled)
+    other = case.score(jax.random.PRNGKey(3), mode=False)
+    assert np.abs(sampled - case.score()).max() > 1e-3 and np.abs(sampled - other).max() > 1e-3
 
 
 def test_scan_unroll_changes_no_number():
