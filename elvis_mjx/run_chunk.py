@@ -30,9 +30,8 @@ def make_host_loop(seeds: int) -> Callable:
     per_seed = seed_axis(seeds)
 
     def host_loop(once_jit, agent_state, replay, key, fold: int, n: int):
-        keys = per_seed(lambda k: jax.random.split(jax.random.fold_in(k, fold), max(n, 1)))(
-            key
-        )  # [n, 2] / [seeds, n, 2]
+        split = lambda k: jax.random.split(jax.random.fold_in(k, fold), max(n, 1))  # noqa: E731
+        keys = per_seed(split)(key)  # [n, 2] / [seeds, n, 2]
         metrics = []
         for i in range(n):
             agent_state, replay, m = once_jit(agent_state, replay, keys[:, i] if seeds > 1 else keys[i])

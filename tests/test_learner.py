@@ -187,8 +187,8 @@ def test_write_latents_puts_each_posterior_before_the_next_row():
 
 class ScoreCase(NamedTuple):
     """A planner score's inputs: TINY's agent with perturbed parameters (critics that disagree, so
-    the gate signal varies across states), one env's initial belief, 7 random 6-step sequences, a key,
-    and the rollout of those sequences from that belief."""
+    the gate signal varies across states), one env's initial belief, 7 random 6-step sequences and a
+    key; `score` is the planner's score of those sequences, `rollout` their imagined features."""
 
     nets: ac.Nets
     params: dict
@@ -206,7 +206,7 @@ class ScoreCase(NamedTuple):
         return np.asarray(fn(self.acts))
 
     def rollout(self, mode: bool):
-        start = jax.tree.map(lambda x: jnp.broadcast_to(x, (7,) + x.shape), self.belief)
+        start = jax.tree.map(lambda x: jnp.broadcast_to(x, self.acts.shape[:1] + x.shape), self.belief)
         acts = jnp.swapaxes(self.acts, 0, 1)
         return features(imagine_actions(self.nets.wm, self.params["wm"], start, acts, self.key, mode=mode))
 
