@@ -73,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--preset",
         default=None,
         help=f"base settings, comma-separated to stack ({', '.join(PRESETS)}): tiny (CPU/CI), default, "
-        "ratio512 (DreamerV3's replay ratio, over another), paper (the paper's planner and replay ratio); "
+        "paper (the reference's schedule, 2 updates of 16 x 64 per env step); "
         "without it: tiny when JAX sees no accelerator, else default",
     )
     p.add_argument(
@@ -217,7 +217,8 @@ def build_trainer(cfg, log=print):
         + f"{cfg.num_envs} envs on {len(trainer.mesh.devices)} {jax.devices()[0].platform} device(s); "
         f"replay {cfg.train.replay_capacity} transitions{' per seed' if cfg.seeds > 1 else ''} = "
         f"{trainer.replay_bytes / 2**20:.0f} MiB on device{' for all seeds' if cfg.seeds > 1 else ''}; "
-        f"replay ratio {cfg.replay_ratio:.0f} sequence steps per env step; "
+        f"{cfg.updates_per_step:g} updates of {cfg.train.batch_size} x {cfg.train.seq_len} per agent step "
+        f"(replay ratio {cfg.replay_ratio:.0f}); "
         f"updates {'after each chunk (host)' if trainer.host_updates else 'inside the chunk scan'}"
     )
     per_chunk, total = cfg.chunk_steps * cfg.num_envs, trained_steps(cfg)

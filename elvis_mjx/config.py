@@ -12,7 +12,7 @@ own module:
 
 Every setting has a dotted path ("planner.modes", "num_envs") and a flag (`--planner.modes`,
 `--num-envs`). The dataclass defaults are the paper's and the reference code's settings. A preset is
-a small block of changes by path; presets stack (`--preset default,ratio512`), and an agent brings
+a small block of changes by path; presets stack (`--preset default,paper`), and an agent brings
 its own block (`AGENT_PRESETS`), applied after the presets and before the flags. The resolved
 config is saved as `config.json` in the logdir, and a resume checks it.
 
@@ -108,6 +108,11 @@ class Config:
     def replay_ratio(self) -> float:
         """Replayed sequence steps per agent env step."""
         return self.train.replay_ratio(self.num_envs)
+
+    @property
+    def updates_per_step(self) -> float:
+        """Gradient updates per agent env step."""
+        return self.train.updates_per_step(self.num_envs)
 
     @property
     def pretrain_update_count(self) -> int:
@@ -325,16 +330,15 @@ PRESETS: dict[str, dict] = {
         "tdmpc2.num_pi_trajs": 2,
     },
     # One GPU: the reference's learner at half its world-model width, a 4-mode planner, and
-    # DreamerV3's replay ratio for DMC, 512: two updates of 64 x 64 per loop step of 16 envs
-    # (ratio = updates_per_train x batch_size x seq_len / (train_every x num_envs); with other
-    # --num-envs the ratio scales, and the startup line says what it is).
+    # DreamerV3's schedule for DMC: updates of 16 x 64 at replay ratio 512, 0.5 updates per agent
+    # step (8 per loop step of 16 envs; ratio = updates_per_train x batch_size x seq_len /
+    # (train_every x num_envs), so with other --num-envs both scale, and the startup line says them).
     "default": {
         "chunk_steps": 100,
         "eval_every": 10_000,
         "train.seed_steps": 2_000,
         "train.replay_capacity": 100_000,
-        "train.batch_size": 64,
-        "train.updates_per_train": 2,
+        "train.updates_per_train": 8,
         "wm.deter": 256,
         "wm.hidden": 256,
         "wm.depth": 16,
@@ -348,8 +352,6 @@ PRESETS: dict[str, dict] = {
         "tdmpc2.channels": 16,
         "tdmpc2.iterations": 4,
     },
-    # Kept so that older commands still run: `default` is at ratio 512 now (no change of its own).
-    "ratio512": {},
     # The paper / public reference code: M=10, K=64 (8 elites, 6..58 actor candidates), L=6, H=16,
     # 5 critics, 1M replay, eval 10 episodes every 50k steps, 2 updates of 16 x 64 per env step.
     "paper": {
@@ -388,7 +390,7 @@ AGENT_PRESETS: dict[str, dict] = {
 
 
 def preset_names(preset: str) -> list[str]:
-    """'default,ratio512' -> ['default', 'ratio512']; ValueError for an unknown name."""
+    """'default,paper' -> ['default', 'paper']; ValueError for an unknown name."""
     names = [n.strip() for n in preset.split(",") if n.strip()]
     unknown = [n for n in names if n not in PRESETS]
     if unknown or not names:

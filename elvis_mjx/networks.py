@@ -108,6 +108,41 @@ class Encoder(nn.Module):
         return x.reshape(lead + (-1,)).astype(jnp.float32)
 
 
+# The output phase a in {0, 1} of a 4-tap stride-2 transposed convolution reads input offset d - 1
+# (d in {0, 1, 2}) through this tap of its kernel; tap 4 is a zero.
+_PHASE_TAPS = np.array([[0, 4], [2, 1], [4, 3]])
+
+
+class UpConv(nn.Module):
+    """flax's `nn.ConvTranspose(features, (4, 4), strides=2, padding="SAME")`, the same parameters
+    and function, computed as one stride-1 3x3 convolution to 4 x features channels (each output
+    phase's 2 x 2 taps of the kernel, zeros elsewhere) followed by depth-to-space.
+
+    Why: the transposed form's kernel gradient is a convolution over a 2x-dilated input, which XLA
+    runs on GPUs as a forward convolution with an image-sized window; here every gradient is a
+    stride-1 convolution's (docs/BENCHMARKS.md, "The decoder")."""
+
+    features: int
+    use_bias: bool = False
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        c, f = x.shape[-1], self.features
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (4, 4, c, f))
+        taps = jnp.pad(kernel, ((0, 1), (0, 1), (0, 0), (0, 0)))
+        k = taps[_PHASE_TAPS[:, :, None, None], _PHASE_TAPS[None, None]]  # [dy, ay, dx, ax, c, f]
+        k = k.transpose(0, 2, 4, 1, 3, 5).reshape(3, 3, c, 4 * f).astype(self.dtype)
+        z = jax.lax.conv_general_dilated(
+            x.astype(self.dtype), k, (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC")
+        )
+        n, h, w, _ = z.shape
+        z = z.reshape(n, h, w, 2, 2, f).transpose(0, 1, 3, 2, 4, 5).reshape(n, 2 * h, 2 * w, f)
+        if self.use_bias:
+            z = z + self.param("bias", nn.initializers.zeros, (f,)).astype(self.dtype)
+        return z
+
+
 class Decoder(nn.Module):
     """features [..., F] -> image mean [..., S, S, 3] in [-0.5, 0.5] units (pixels/255 - 0.5; S = image_size)."""
 
@@ -123,18 +158,13 @@ class Decoder(nn.Module):
             feat.reshape(-1, feat.shape[-1]).astype(self.dtype)
         )
         x = x.reshape(-1, base, base, self.depth * 8)
-        for mult in (4, 2, 1):
-            x = nn.ConvTranspose(
-                self.depth * mult,
-                (4, 4),
-                strides=(2, 2),
-                padding="SAME",
-                dtype=self.dtype,
-                use_bias=False,
-            )(x)
+        # Named as flax names ConvTranspose layers, so that parameters and their initial values
+        # are those of the transposed-convolution decoder.
+        for i, mult in enumerate((4, 2, 1)):
+            x = UpConv(self.depth * mult, dtype=self.dtype, name=f"ConvTranspose_{i}")(x)
             x = nn.LayerNorm(dtype=self.dtype)(x)
             x = nn.silu(x)
-        x = nn.ConvTranspose(3, (4, 4), strides=(2, 2), padding="SAME", dtype=self.dtype)(x)
+        x = UpConv(3, use_bias=True, dtype=self.dtype, name="ConvTranspose_3")(x)
         return x.reshape(lead + x.shape[1:]).astype(jnp.float32)
 
 

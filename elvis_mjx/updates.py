@@ -61,6 +61,10 @@ class TrainConfig:
         """Replayed sequence steps per agent env step."""
         return self.updates_per_train * self.batch_size * self.seq_len / (self.train_every * num_envs)
 
+    def updates_per_step(self, num_envs: int) -> float:
+        """Gradient updates per agent env step."""
+        return self.updates_per_train / (self.train_every * num_envs)
+
     def pretrain_update_count(self, num_envs: int) -> int:
         """Seed pretraining updates: the explicit count, or seed_steps x updates per agent step."""
         if self.pretrain_updates >= 0 or self.updates_per_train == 0:

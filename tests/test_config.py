@@ -33,9 +33,12 @@ def test_a_preset_lists_only_real_settings_that_differ_from_the_defaults(name):
 
 
 def test_presets_stack_left_to_right_and_flags_win():
-    cfg = conf.make_config("default,ratio512", {"train.batch_size": 32}, task="walker_stand")
-    assert cfg.wm.deter == 256 and cfg.train.updates_per_train == 2 and cfg.train.batch_size == 32
-    assert conf.make_config("default,ratio512").replay_ratio == 512
+    cfg = conf.make_config("default,paper", {"train.batch_size": 32}, task="walker_stand")
+    assert cfg.wm.deter == 256 and cfg.train.updates_per_train == 32 and cfg.train.batch_size == 32
+    assert cfg.steps == 500_000 and cfg.updates_per_step == 2.0
+    # default: DreamerV3's DMC schedule, 16 x 64 at ratio 512 = 0.5 updates per agent step.
+    d = conf.make_config("default")
+    assert (d.train.batch_size, d.train.seq_len, d.replay_ratio, d.updates_per_step) == (16, 64, 512, 0.5)
     with pytest.raises(ValueError, match="unknown preset"):
         conf.make_config("default,huge")
 
