@@ -1,12 +1,12 @@
 """True matmul FLOPs of a preset: per acting env step, per update, per env step of the whole loop,
 and the env steps/s a card of the given peak could reach at best (the FLOP roofline).
 
-    python bench/flops_report.py --preset default --task cheetah_run [--peak 798]
+    python bench/flops_report.py --presets default --tasks cheetah_run [--peak 798]
     python bench/flops_report.py --presets default --by-part     # one update's FLOPs by learner part
 
 Traced, not run (bench/flops.py walks the jaxpr; loops count as often as they run), so it needs no
 accelerator and gives the same numbers on any machine. --peak: the card's dense bf16 matmul rate
-in TFLOP/s (798 was measured on this workplace's H100, KINDS.md; `python bench/peak.py` measures it).
+in TFLOP/s (798 on an H100, as `python bench/peak.py` measures it).
 """
 
 from __future__ import annotations

@@ -12,13 +12,13 @@ within +-5k averaged; TD-MPC2: its own points), then averaged over seeds.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import gzip
 import io
 import json
 import pathlib
 import subprocess
-import sys
 
 import numpy as np
 
@@ -92,7 +92,10 @@ def from_tdmpc2(repo: str) -> None:
 
 
 if __name__ == "__main__":
-    dreamer, tdmpc2 = sys.argv[1:3]
-    from_scores(dreamer, "dreamerv3")
-    from_scores(dreamer, "drqv2")
-    from_tdmpc2(tdmpc2)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("dreamerv3_repo")
+    p.add_argument("tdmpc2_repo")
+    a = p.parse_args()
+    from_scores(a.dreamerv3_repo, "dreamerv3")
+    from_scores(a.dreamerv3_repo, "drqv2")
+    from_tdmpc2(a.tdmpc2_repo)
