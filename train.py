@@ -26,7 +26,7 @@ import tempfile
 import threading
 import time
 
-from elvis_mjx import runlock
+from elvis_mjx.io import runlock
 
 EXIT_BAD_INPUT = 2
 
@@ -59,13 +59,14 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from elvis_mjx.config import PRESETS, SECTIONS, Config, make_config, settings
+    from elvis_mjx.config import SECTIONS, Config, settings
+    from elvis_mjx.presets import PRESETS, make_config
 
     p = _Parser(
         description="Train ELVIS (GMM-MPPI + UCB-gated lambda returns on an RSSM) on MJX tasks from pixels.",
         epilog="Each flag shows the dataclass default (what --preset paper keeps) and, where they differ, "
-        "the value of the tiny and default presets (elvis_mjx/config.py PRESETS; --agent dreamerv3 brings "
-        "its own block, AGENT_PRESETS). A flag given here wins over both.",
+        "the value of the tiny and default presets (elvis_mjx/presets.py; --agent dreamerv3 brings "
+        "its own settings, elvis_mjx/agents/AGENT.py DEFAULTS). A flag given here wins over both.",
         usage="%(prog)s [--preset NAME[,NAME...]] [--task TASK] [--num-envs N] [--SETTING VALUE ...]",
         allow_abbrev=False,
     )
@@ -136,7 +137,8 @@ def resolve_config(args: argparse.Namespace):
     import jax
 
     import tasks
-    from elvis_mjx.config import RESUMABLE, Config, make_config
+    from elvis_mjx.config import RESUMABLE, Config
+    from elvis_mjx.presets import make_config
 
     overrides = settings_given(args)
     preset = args.preset or ("default" if any(d.platform != "cpu" for d in jax.devices()) else "tiny")
@@ -204,7 +206,7 @@ def build_trainer(cfg, log=print):
     asset folder) raises BadInput. Logs the startup line."""
     import jax
 
-    from elvis_mjx.loop import make_trainer
+    from elvis_mjx.training.loop import make_trainer
     from tasks.assets import AssetError
 
     try:
@@ -239,7 +241,7 @@ def build_trainer(cfg, log=print):
 def dry_run(cfg, log=print) -> None:
     """Every check of a start that needs no training (config, task, devices, memory, the checkpoint
     a resume would start from), then what the run would do. Writes nothing."""
-    from elvis_mjx.checkpoint import CheckpointError, newest_verified, saved_steps
+    from elvis_mjx.io.checkpoint import CheckpointError, newest_verified, saved_steps
 
     build_trainer(cfg, log)
     logdir = pathlib.Path(cfg.logdir)
@@ -265,7 +267,7 @@ def run(cfg, log=print, stop: StopRequest | None = None) -> dict:
 
     Stops early, with a checkpoint, after `cfg.time_limit` seconds or once `stop.signal` is set.
     """
-    from elvis_mjx.checkpoint import Checkpointer
+    from elvis_mjx.io.checkpoint import Checkpointer
 
     logdir = pathlib.Path(cfg.logdir)
     created = not logdir.exists()
@@ -301,7 +303,7 @@ def writable_parent(logdir: pathlib.Path) -> None:
 
 
 def take_logdir(logdir: pathlib.Path):
-    """Makes the run folder and takes its one-writer lock (elvis_mjx.runlock); BadInput if the folder
+    """Makes the run folder and takes its one-writer lock (elvis_mjx.io.runlock); BadInput if the folder
     cannot be made or written, or another train.py holds it."""
     writable_parent(logdir)
     try:
@@ -318,7 +320,7 @@ def restore(cfg, trainer, ckpt, log):
     or with --resume the latest checkpoint's, with metrics.jsonl cut back to its step."""
     import jax
 
-    from elvis_mjx import outputs
+    from elvis_mjx.io import outputs
 
     carry = trainer.shard(jax.jit(trainer.init)(trainer.seed_keys(cfg.seed)))
     if not cfg.resume:
@@ -383,7 +385,7 @@ class Evaluations:
         """curves.png, the first seed's video, and rollouts/ (a lone run) or rollouts/seed_I/."""
         import jax
 
-        from elvis_mjx import outputs, rollout
+        from elvis_mjx.io import outputs, rollout
 
         cfg, logdir = self.cfg, self.logdir
         outputs.plot_curves(logdir, f"{cfg.task} ({cfg.agent})")
@@ -440,8 +442,8 @@ def outcome(cfg, carry, last_eval: float, t0: float, compile_s: float | None, st
 def _train(cfg, trainer, ckpt, log, stop) -> dict:
     import numpy as np
 
-    from elvis_mjx import outputs
-    from elvis_mjx.cadence import Deadline, Every
+    from elvis_mjx.io import outputs
+    from elvis_mjx.training.cadence import Deadline, Every
 
     logdir, t0 = pathlib.Path(cfg.logdir), time.time()
     carry, last_eval, purge = restore(cfg, trainer, ckpt, log)
@@ -494,7 +496,7 @@ def main(argv: list[str] | None = None) -> int:
     except BadInput as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    from elvis_mjx.checkpoint import CheckpointError
+    from elvis_mjx.io.checkpoint import CheckpointError
 
     if args.dry_run:
         try:

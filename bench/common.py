@@ -65,9 +65,9 @@ def save(name: str, text: str, rows: list, header: list[str]) -> None:
 
 def restore_run(run_dir: pathlib.Path):
     """A train.py run's (config, trainer, step, carry) from its config.json and latest checkpoint."""
-    from elvis_mjx.checkpoint import Checkpointer
     from elvis_mjx.config import Config
-    from elvis_mjx.loop import make_trainer
+    from elvis_mjx.io.checkpoint import Checkpointer
+    from elvis_mjx.training.loop import make_trainer
 
     cfg = Config.of_run(run_dir)
     tr = make_trainer(cfg)

@@ -1,6 +1,6 @@
 """The decoder's forward + backward (gradients for its input and every parameter), as the update
 needs it, in two forms of one function: flax's `nn.ConvTranspose` layers, and `UpConv` (one stride-1
-3x3 convolution per layer and a depth-to-space; elvis_mjx/networks.py), which the decoder uses.
+3x3 convolution per layer and a depth-to-space; elvis_mjx/model/networks.py), which the decoder uses.
 
     python bench/decoder.py                                   # 1,024 frames of 64 x 64 (16 x 64), depth 16
     python bench/decoder.py --frames 4096 --dtypes float32 bfloat16
@@ -23,7 +23,7 @@ import jax.numpy as jnp  # noqa: E402
 from flax import linen as nn  # noqa: E402
 
 from bench.common import print_table, save, timed  # noqa: E402
-from elvis_mjx.networks import Decoder  # noqa: E402
+from elvis_mjx.model.networks import Decoder  # noqa: E402
 
 
 class TransposedDecoder(Decoder):

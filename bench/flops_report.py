@@ -21,8 +21,8 @@ import jax  # noqa: E402
 
 from bench.common import print_table, save  # noqa: E402
 from bench.flops import LEARNER_PARTS, flops_by_part, matmul_flops  # noqa: E402
-from elvis_mjx.config import make_config  # noqa: E402
-from elvis_mjx.loop import make_trainer  # noqa: E402
+from elvis_mjx.presets import make_config  # noqa: E402
+from elvis_mjx.training.loop import make_trainer  # noqa: E402
 
 
 def measure(preset: str, task: str, agent: str, peak: float, **overrides):

@@ -24,7 +24,7 @@ import sys
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from elvis_mjx import anchors  # noqa: E402
-from elvis_mjx.outputs import read_metrics  # noqa: E402
+from elvis_mjx.io.outputs import read_metrics  # noqa: E402
 
 DIAG = (
     ("train/actor_entropy", "entropy"),

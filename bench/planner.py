@@ -24,7 +24,7 @@ from bench.common import print_table, save, timed  # noqa: E402
 from bench.flops import matmul_flops  # noqa: E402
 from elvis_mjx.agents.learner import configs, make_learner  # noqa: E402
 from elvis_mjx.agents.policy import act, init_act_state  # noqa: E402
-from elvis_mjx.config import make_config  # noqa: E402
+from elvis_mjx.presets import make_config  # noqa: E402
 
 # Dense peak FLOP/s by device kind (vendor datasheets; TF32 tensor-core rate for float32 matmuls).
 PEAK_TFLOPS = {"H100": 494.7, "H200": 494.7}

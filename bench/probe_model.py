@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 
 from bench.common import restore_run  # noqa: E402
 from elvis_mjx.agents.policy import make_world_model_score  # noqa: E402
-from elvis_mjx.rssm import WorldModel, features, imagine_actions, initial_belief  # noqa: E402
+from elvis_mjx.model.rssm import WorldModel, features, imagine_actions, initial_belief  # noqa: E402
 
 
 def main():

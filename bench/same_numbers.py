@@ -22,8 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from elvis_mjx.config import make_config  # noqa: E402
-from elvis_mjx.loop import make_trainer  # noqa: E402
+from elvis_mjx.presets import make_config  # noqa: E402
+from elvis_mjx.training.loop import make_trainer  # noqa: E402
 
 VARIANTS = {
     "elvis_host": {"agent": "elvis", "train.update_placement": "host"},

@@ -20,7 +20,7 @@ import jax.numpy as jnp  # noqa: E402
 from bench.common import device_line  # noqa: E402
 from elvis_mjx import replay as buffer  # noqa: E402
 from elvis_mjx.agents.learner import configs, make_learner  # noqa: E402
-from elvis_mjx.config import make_config  # noqa: E402
+from elvis_mjx.presets import make_config  # noqa: E402
 
 
 def main():

@@ -30,9 +30,9 @@ import tasks.toy_reach as toy  # noqa: E402
 from elvis_mjx import agents  # noqa: E402
 from elvis_mjx import replay as buffer  # noqa: E402
 from elvis_mjx.agents.policy import make_world_model_score  # noqa: E402
-from elvis_mjx.config import make_config  # noqa: E402
-from elvis_mjx.loop import make_task  # noqa: E402
-from elvis_mjx.rssm import WorldModel, initial_belief  # noqa: E402
+from elvis_mjx.model.rssm import WorldModel, initial_belief  # noqa: E402
+from elvis_mjx.presets import make_config  # noqa: E402
+from elvis_mjx.training.loop import make_task  # noqa: E402
 from tasks.batched import BatchedEnv  # noqa: E402
 
 

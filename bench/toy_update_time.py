@@ -17,7 +17,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 import jax  # noqa: E402
 
 import train  # noqa: E402
-from elvis_mjx.loop import make_trainer  # noqa: E402
+from elvis_mjx.training.loop import make_trainer  # noqa: E402
 from tests.test_learning import LEARN  # noqa: E402
 
 args = train.build_parser().parse_args(LEARN + sys.argv[1:] + ["--logdir=/tmp/toy_update_time"])

@@ -26,8 +26,8 @@ import jax.numpy as jnp  # noqa: E402
 
 from bench.common import print_table, save, timed  # noqa: E402
 from bench.flops import matmul_flops  # noqa: E402
-from elvis_mjx.config import make_config  # noqa: E402
-from elvis_mjx.loop import make_trainer  # noqa: E402
+from elvis_mjx.presets import make_config  # noqa: E402
+from elvis_mjx.training.loop import make_trainer  # noqa: E402
 
 
 def measure(preset, task, agent, ratio, num_envs, chunk, batch_size=None, seeds=1):

@@ -40,7 +40,7 @@ def measure(config: str, updates: int) -> dict:
     import jax
 
     import train
-    from elvis_mjx.loop import make_trainer
+    from elvis_mjx.training.loop import make_trainer
     from tests.conftest import TINY
     from tests.test_learning import LEARN
 

@@ -44,9 +44,9 @@ def load_run(run_dir: pathlib.Path, episodes: int, step: int | None = None, seed
     `seed_index`, as a lone run (the config's seed is then that seed's, its seeds 1)."""
     import jax
 
-    from elvis_mjx.checkpoint import Checkpointer, CheckpointError
     from elvis_mjx.config import Config
-    from elvis_mjx.loop import make_trainer, select_seed
+    from elvis_mjx.io.checkpoint import Checkpointer, CheckpointError
+    from elvis_mjx.training.loop import make_trainer, select_seed
 
     try:
         cfg = Config.of_run(run_dir)
@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     import jax
     import numpy as np
 
-    from elvis_mjx import outputs, rollout
+    from elvis_mjx.io import outputs, rollout
 
     args = build_parser().parse_args(argv)
     try:

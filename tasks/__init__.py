@@ -3,49 +3,55 @@
 tasks.names()                 -> sorted list of task names
 tasks.make(name, **overrides) -> Task  (overrides replace fields of TaskConfig)
 tasks.default_config(name)    -> TaskConfig
+
+The registry names each task's module without importing it (a task's module loads JAX and MuJoCo):
+`names()` answers at once, and `make` imports the one module it needs.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
+from typing import TYPE_CHECKING
 
-from tasks.assets import DOMAINS
-from tasks.base import EnvConfig, EnvState, Task, TaskConfig
+from tasks.config import EnvConfig, TaskConfig
 
-_DOMAIN_MODULES = DOMAINS  # one module per DMC domain, named as its MJCF file
-_EXTRA_MODULES = ("sand_spray", "toy_reach")
+if TYPE_CHECKING:
+    from tasks.base import EnvState, Task
 
-
-def _registry() -> dict[str, type[Task]]:
-    reg: dict[str, type[Task]] = {}
-    for mod in _DOMAIN_MODULES + _EXTRA_MODULES:
-        try:
-            module = importlib.import_module(f"tasks.{mod}")
-        except ModuleNotFoundError as err:
-            if err.name == f"tasks.{mod}":
-                continue
-            raise
-        for cls in module.TASKS:
-            reg[cls.task_name] = cls
-    return reg
-
-
-_REGISTRY = _registry()
-DMC_TASKS = tuple(sorted(n for n, c in _REGISTRY.items() if c.domain in _DOMAIN_MODULES))
+# One module per DMC domain, named as its MJCF file (tasks.assets.DOMAINS), with the suite's tasks
+# of that domain; a task's name is DOMAIN_TASK. Then the tasks of this project.
+DOMAIN_TASKS = {
+    "acrobot": ("swingup",),
+    "ball_in_cup": ("catch",),
+    "cartpole": ("balance", "balance_sparse", "swingup", "swingup_sparse"),
+    "cheetah": ("run",),
+    "finger": ("spin", "turn_easy", "turn_hard"),
+    "hopper": ("hop", "stand"),
+    "pendulum": ("swingup",),
+    "quadruped": ("run", "walk"),
+    "reacher": ("easy", "hard"),
+    "walker": ("run", "stand", "walk"),
+}
+_MODULES = {f"{d}_{t}": d for d, ts in DOMAIN_TASKS.items() for t in ts} | {
+    "sand_spray": "sand_spray",
+    "toy_reach": "toy_reach",
+}
+DMC_TASKS = tuple(sorted(n for n, m in _MODULES.items() if m in DOMAIN_TASKS))
 
 
 def names() -> list[str]:
-    return sorted(_REGISTRY)
+    return sorted(_MODULES)
 
 
-def _lookup(name: str) -> type:
-    if name not in _REGISTRY:
+def _lookup(name: str) -> type[Task]:
+    if name not in _MODULES:
         raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(names())}")
-    return _REGISTRY[name]
+    module = importlib.import_module(f"tasks.{_MODULES[name]}")
+    return {cls.task_name: cls for cls in module.TASKS}[name]
 
 
-def default_config(name: str):
+def default_config(name: str) -> TaskConfig:
     cls = _lookup(name)
     return getattr(cls, "default_config", lambda: TaskConfig())()
 
@@ -58,6 +64,15 @@ def make(name: str, **overrides) -> Task:
     if unknown:
         raise ValueError(f"unknown option(s) for {name}: {unknown}; valid: {sorted(valid)}")
     return cls(dataclasses.replace(config, **overrides))
+
+
+def __getattr__(name: str):
+    """`tasks.Task` and `tasks.EnvState`, loaded (with JAX and MuJoCo) when first asked for."""
+    if name in ("Task", "EnvState"):
+        from tasks import base
+
+        return getattr(base, name)
+    raise AttributeError(f"module 'tasks' has no attribute {name!r}")
 
 
 __all__ = ["EnvConfig", "EnvState", "Task", "TaskConfig", "names", "make", "default_config", "DMC_TASKS"]

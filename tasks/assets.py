@@ -10,18 +10,9 @@ import importlib.util
 import os
 import pathlib
 
-DOMAINS = (
-    "acrobot",
-    "ball_in_cup",
-    "cartpole",
-    "cheetah",
-    "finger",
-    "hopper",
-    "pendulum",
-    "quadruped",
-    "reacher",
-    "walker",
-)
+from tasks import DOMAIN_TASKS
+
+DOMAINS = tuple(DOMAIN_TASKS)  # the suite domains whose MJCF the tasks read
 COMMON_FILES = ("materials.xml", "skybox.xml", "visual.xml")
 
 

@@ -141,9 +141,9 @@ def cartpole_run(tmp_path_factory):
     import jax
     import numpy as np
 
-    from elvis_mjx import rollout
-    from elvis_mjx.loop import make_trainer
-    from elvis_mjx.outputs import MetricsLogger
+    from elvis_mjx.io import rollout
+    from elvis_mjx.io.outputs import MetricsLogger
+    from elvis_mjx.training.loop import make_trainer
 
     logdir = tmp_path_factory.mktemp("runs") / "cartpole"
     logdir.mkdir()

@@ -9,6 +9,7 @@ import sys
 
 import pytest
 
+from elvis_mjx import agents, presets
 from elvis_mjx import config as conf
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -24,35 +25,35 @@ def test_every_setting_has_help_and_a_unique_flag():
     assert "wm.action_size" not in conf.paths() and "tdmpc2.action_size" not in conf.paths()
 
 
-@pytest.mark.parametrize("name", sorted(conf.PRESETS) + sorted(conf.AGENT_PRESETS))
+@pytest.mark.parametrize("name", sorted(presets.PRESETS) + sorted(agents.REGISTRY))
 def test_a_preset_lists_only_real_settings_that_differ_from_the_defaults(name):
-    block = conf.PRESETS.get(name, conf.AGENT_PRESETS.get(name))
+    block = presets.PRESETS[name] if name in presets.PRESETS else agents.defaults(name)
     base = conf.Config()
     assert set(block) <= set(conf.paths()), set(block) - set(conf.paths())
     assert {p: v for p, v in block.items() if base.get(p) == v} == {}
 
 
 def test_presets_stack_left_to_right_and_flags_win():
-    cfg = conf.make_config("default,paper", {"train.batch_size": 32}, task="walker_stand")
+    cfg = presets.make_config("default,paper", {"train.batch_size": 32}, task="walker_stand")
     assert cfg.wm.deter == 256 and cfg.train.updates_per_train == 32 and cfg.train.batch_size == 32
     assert cfg.steps == 500_000 and cfg.updates_per_step == 2.0
     # default: DreamerV3's DMC schedule, 16 x 64 at ratio 512 = 0.5 updates per agent step.
-    d = conf.make_config("default")
+    d = presets.make_config("default")
     assert (d.train.batch_size, d.train.seq_len, d.replay_ratio, d.updates_per_step) == (16, 64, 512, 0.5)
     with pytest.raises(ValueError, match="unknown preset"):
-        conf.make_config("default,huge")
+        presets.make_config("default,huge")
 
 
 def test_the_dreamerv3_block_is_elvis_without_its_additions_and_a_flag_still_wins():
-    d = conf.make_config("tiny", agent="dreamerv3")
+    d = presets.make_config("tiny", agent="dreamerv3")
     assert (d.ac.critics, d.ac.lambda_mode, d.planner.enabled, d.wm.dyn_scale) == (1, "fixed", False, 1.0)
     # danijar/dreamerv3 configs.yaml: repval 0.3, no per-step weights, LaProp + AGC 0.3 at 4e-5, 1000 warm-up.
     assert (d.ac.repval, d.ac.rho, d.ac.slow_critic_rate, d.ac.entropy) == (0.3, 1.0, 0.02, 3e-4)
     for part in (d.wm, d.ac):
         assert (part.optimizer, part.lr, part.eps, part.clip, part.warmup) == ("laprop", 4e-5, 1e-20, 0.3, 1000)
-    e = conf.make_config("tiny")  # ELVIS keeps the reference's Adam and no replay value loss
+    e = presets.make_config("tiny")  # ELVIS keeps the reference's Adam and no replay value loss
     assert (e.wm.optimizer, e.ac.optimizer, e.ac.repval, e.ac.rho) == ("adam", "adam", 0.0, 0.99)
-    assert conf.make_config("tiny", {"ac.critics": 2}, agent="dreamerv3").ac.critics == 2
+    assert presets.make_config("tiny", {"ac.critics": 2}, agent="dreamerv3").ac.critics == 2
 
 
 def test_set_names_the_setting_it_does_not_know_and_suggests_its_section():
@@ -63,7 +64,7 @@ def test_set_names_the_setting_it_does_not_know_and_suggests_its_section():
 
 
 def test_config_json_round_trips_and_an_older_flat_file_is_refused(tmp_path):
-    cfg = conf.make_config("tiny", {"planner.modes": 2, "env.frame_dropout": 0.5}, task="toy_reach")
+    cfg = presets.make_config("tiny", {"planner.modes": 2, "env.frame_dropout": 0.5}, task="toy_reach")
     assert conf.Config.from_json(cfg.to_json()) == cfg
     assert json.loads(cfg.to_json())["planner"]["modes"] == 2
     (tmp_path / "config.json").write_text(json.dumps({"task": "toy_reach", "deter": 64, "modes": 3}))
@@ -84,7 +85,7 @@ def test_the_cli_sets_nested_settings_and_explains_a_flag_without_its_section(ca
 
     parser = train.build_parser()
     args = parser.parse_args(["--planner.modes", "4", "--train.batch-size=8", "--planner.enabled", "false"])
-    cfg = conf.make_config("tiny", train.settings_given(args))
+    cfg = presets.make_config("tiny", train.settings_given(args))
     assert (cfg.planner.modes, cfg.train.batch_size, cfg.planner.enabled) == (4, 8, False)
     with pytest.raises(SystemExit) as exit_:
         parser.parse_args(["--modes", "4"])
@@ -111,7 +112,7 @@ def test_a_dry_run_resume_of_a_run_without_checkpoints_exits_2_in_one_line(tmp_p
 
     run = tmp_path / "run"
     run.mkdir()
-    (run / "config.json").write_text(conf.make_config("tiny", task="toy_reach", logdir=str(run)).to_json())
+    (run / "config.json").write_text(presets.make_config("tiny", task="toy_reach", logdir=str(run)).to_json())
     assert train.main([f"--logdir={run}", "--resume", "--dry-run"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: no checkpoint in"), err

@@ -39,22 +39,69 @@ def test_tasks_import_nothing_from_the_agent_package():
 
 def test_no_agent_imports_another_agent():
     agents = ROOT / "elvis_mjx" / "agents"
-    # ELVIS and DreamerV3 are two settings of the shared learner (learner.py, policy.py).
+    # ELVIS and DreamerV3 are two settings of the shared learner (learner.py, policy.py); TD-MPC2 has its own.
     own = {"elvis": set(), "dreamerv3": set(), "tdmpc2": set()}
     for name in own:
         mods = _imports(agents / f"{name}.py")
         others = {f"elvis_mjx.agents.{o}" for o in own if o != name}
         assert not (mods & others), (name, mods & others)
-    assert not any(m.startswith("elvis_mjx.agents.learner") for m in _imports(agents / "tdmpc2.py"))
+    for name in ("tdmpc2.py", "tdmpc2_learner.py"):
+        assert not any(m.startswith("elvis_mjx.agents.learner") for m in _imports(agents / name)), name
+
+
+# Packages by floor, lowest first: each imports only from packages below it (and from tasks/).
+FLOORS = [
+    {"shapes", "config", "replay", "anchors"},
+    {"model", "io"},
+    {"agents"},
+    {"presets", "training"},
+    {"evaluate", "runner", "report"},
+    {"export"},  # exports a run as evaluate loads it
+]
+
+
+def _package(path: pathlib.Path) -> str:
+    rel = path.relative_to(ROOT / "elvis_mjx").parts
+    return rel[0] if len(rel) > 1 else rel[0].removesuffix(".py")
+
+
+def test_packages_import_only_from_the_floors_below():
+    floor = {name: i for i, names in enumerate(FLOORS) for name in names}
+    up = []
+    for path in (ROOT / "elvis_mjx").rglob("*.py"):
+        here = _package(path)
+        if here == "__init__":
+            continue
+        for m in _imports(path):
+            parts = m.split(".")
+            if parts[0] == "elvis_mjx" and len(parts) > 1 and parts[1] in floor and parts[1] != here:
+                if floor[parts[1]] >= floor[here]:
+                    up.append(f"{path.relative_to(ROOT)} -> {m}")
+    assert not up, up
+
+
+def test_a_command_line_is_read_without_jax():
+    """train.py parses and checks its flags before JAX, MuJoCo or flax load: the config tree, its
+    presets, the agents' defaults and the task names are plain Python."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from elvis_mjx.presets import make_config; import tasks; "
+        "make_config('default', agent='dreamerv3', task=tasks.names()[0]); "
+        "print(sorted(m for m in ('jax', 'mujoco', 'flax', 'numpy') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
 
 
 def test_the_loop_knows_agents_only_by_their_contract():
     for name in ("loop.py", "chunk.py", "run_chunk.py"):
-        mods = _imports(ROOT / "elvis_mjx" / name)
+        mods = _imports(ROOT / "elvis_mjx" / "training" / name)
         inside = {m for m in mods if m.startswith("elvis_mjx.agents.") and not m.startswith("elvis_mjx.agents.base")}
         assert not inside, (name, inside)
-        assert not mods & {"elvis_mjx.actor_critic", "elvis_mjx.rssm", "elvis_mjx.planner"}, name
-        assert len((ROOT / "elvis_mjx" / name).read_text().splitlines()) <= 250, name
+        assert not mods & {"elvis_mjx.model.actor_critic", "elvis_mjx.model.rssm", "elvis_mjx.model.planner"}, name
+        assert len((ROOT / "elvis_mjx" / "training" / name).read_text().splitlines()) <= 250, name
 
 
 def test_no_function_is_longer_than_60_lines():

@@ -13,7 +13,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from elvis_mjx.outputs import read_metrics  # noqa: E402
+from elvis_mjx.io.outputs import read_metrics  # noqa: E402
 
 
 def test_evaluate_matches_the_runs_own_eval_and_writes_viewer_outputs(full_run, tmp_path):

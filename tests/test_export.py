@@ -15,10 +15,10 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from elvis_mjx.config import make_config  # noqa: E402
 from elvis_mjx.export import export_policy  # noqa: E402
-from elvis_mjx.loop import make_trainer  # noqa: E402
+from elvis_mjx.presets import make_config  # noqa: E402
 from elvis_mjx.runner import Policy, run  # noqa: E402
+from elvis_mjx.training.loop import make_trainer  # noqa: E402
 from tests.conftest import IMAGE, TASK  # noqa: E402
 
 

@@ -13,9 +13,9 @@ import numpy as np
 import optax
 import pytest
 
-from elvis_mjx import actor_critic as ac
 from elvis_mjx import replay as buffer
-from elvis_mjx.rssm import (
+from elvis_mjx.model import actor_critic as ac
+from elvis_mjx.model.rssm import (
     Belief,
     WorldModel,
     WorldModelConfig,
@@ -270,7 +270,7 @@ def test_checkpoints_prove_their_integrity(tmp_path, capsys):
     import pytest
     from flax import struct
 
-    from elvis_mjx.checkpoint import MANIFEST, Checkpointer, CheckpointError
+    from elvis_mjx.io.checkpoint import MANIFEST, Checkpointer, CheckpointError
 
     @struct.dataclass
     class Carry:
@@ -317,7 +317,7 @@ def np_laprop(grads, params, lr, clip, b1=0.9, b2=0.999, eps=1e-20, warmup=0):
 
 
 def test_laprop_with_agc_matches_a_numpy_loop():
-    from elvis_mjx.optim import make_optimizer
+    from elvis_mjx.model.optim import make_optimizer
 
     rng = np.random.default_rng(0)
     params = {"w": rng.normal(size=(3, 4)), "b": rng.normal(size=4) * 1e-4}  # b: AGC's floor of 1e-3

@@ -22,8 +22,8 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from elvis_mjx.config import make_config  # noqa: E402
-from elvis_mjx.outputs import read_metrics  # noqa: E402
+from elvis_mjx.io.outputs import read_metrics  # noqa: E402
+from elvis_mjx.presets import make_config  # noqa: E402
 from tests.conftest import IMAGE, TASK, TINY, run_train  # noqa: E402
 
 
@@ -104,7 +104,7 @@ def test_resume_reproduces_the_uninterrupted_run(full_run, tmp_path):
 
 @pytest.mark.parametrize("placement", ["scan", "host"])
 def test_nonfinite_update_is_skipped_and_counted(cache_env, placement):
-    from elvis_mjx.loop import make_trainer
+    from elvis_mjx.training.loop import make_trainer
 
     cfg = make_config(
         "tiny",
@@ -297,7 +297,7 @@ def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_en
     """The reference's seed pretraining: the chunk after the seed phase starts with
     `pretrain_updates` world-model updates, then acts; no update runs while seeding. The replay's
     stored beliefs are written by acting and refreshed by every update."""
-    from elvis_mjx.loop import make_trainer
+    from elvis_mjx.training.loop import make_trainer
 
     cfg = make_config(
         "tiny",
@@ -346,7 +346,7 @@ def test_seed_pretraining_runs_its_updates_before_the_first_policy_step(cache_en
 def test_metrics_lines_are_strict_json_and_imports_print_nothing(tmp_path, cache_env):
     """JSON has no NaN: a non-finite metric is left out of its line. Importing the tasks prints
     nothing (mujoco.mjx's note about the absent Warp backend is swallowed)."""
-    from elvis_mjx.outputs import MetricsLogger
+    from elvis_mjx.io.outputs import MetricsLogger
 
     log = MetricsLogger(tmp_path, tensorboard=False)
     log.log(7, {"eval/return_mean": float("nan"), "loss/x": 1.5, "loss/y": float("inf")})
@@ -357,7 +357,11 @@ def test_metrics_lines_are_strict_json_and_imports_print_nothing(tmp_path, cache
     row = json.loads((tmp_path / "metrics.jsonl").read_text().strip(), parse_constant=no_constants)
     assert row["step"] == 7 and row["loss/x"] == 1.5 and "eval/return_mean" not in row and "loss/y" not in row
     out = subprocess.run(
-        [sys.executable, "-c", "import tasks, elvis_mjx.loop"], env=cache_env, capture_output=True, text=True, cwd=ROOT
+        [sys.executable, "-c", "import tasks, elvis_mjx.training.loop"],
+        env=cache_env,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
     )
     assert out.returncode == 0 and out.stdout == "", out.stdout
 
@@ -368,7 +372,7 @@ def test_configs_that_differ_only_in_driver_fields_share_one_trainer(tmp_path):
     import dataclasses
 
     from elvis_mjx.config import Config
-    from elvis_mjx.loop import DRIVER_FIELDS, make_trainer
+    from elvis_mjx.training.loop import DRIVER_FIELDS, make_trainer
 
     assert set(DRIVER_FIELDS) <= {f.name for f in dataclasses.fields(Config)}
     base = make_config("tiny", {"env.image_size": IMAGE}, task=TASK, num_envs=4, logdir=str(tmp_path / "a"))
@@ -393,8 +397,8 @@ def test_an_update_is_traced_once_per_trainer(placement, monkeypatch):
     import dataclasses
 
     from elvis_mjx import agents
-    from elvis_mjx.loop import make_trainer
-    from elvis_mjx.placement import abstract_on
+    from elvis_mjx.training.loop import make_trainer
+    from elvis_mjx.training.placement import abstract_on
 
     make, traced = agents.make, []
 

@@ -7,10 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from elvis_mjx import actor_critic as ac
 from elvis_mjx import replay as buffer
 from elvis_mjx.agents.learner import make_learner
-from elvis_mjx.rssm import WorldModelConfig, features, init_world_model, initial_belief, observe, world_model_loss
+from elvis_mjx.model import actor_critic as ac
+from elvis_mjx.model.rssm import WorldModelConfig, features, init_world_model, initial_belief, observe, world_model_loss
 
 TINY = WorldModelConfig(action_size=2, deter=32, stoch=4, classes=4, hidden=32, depth=4, num_bins=31)
 TINY_AC = ac.ActorCriticConfig(horizon=5, critics=3, hidden=32, layers=1, discount=0.99)
@@ -143,8 +143,8 @@ def test_world_model_learns_pixel_episodes():
     import optax
 
     import tasks
-    from elvis_mjx.networks import TwoHot
-    from elvis_mjx.rssm import WorldModel
+    from elvis_mjx.model.networks import TwoHot
+    from elvis_mjx.model.rssm import WorldModel
     from tasks.batched import BatchedEnv
 
     n_env, t_len = 4, 24

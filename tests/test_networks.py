@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from flax import linen as nn
 
-from elvis_mjx.networks import Decoder, UpConv
+from elvis_mjx.model.networks import Decoder, UpConv
 
 
 class TransposedDecoder(nn.Module):

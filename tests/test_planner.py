@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from elvis_mjx.planner import (
+from elvis_mjx.model.planner import (
     Iterate,
     PlannerConfig,
     PlannerState,
@@ -225,7 +225,7 @@ def test_planner_with_toy_reachs_true_dynamics_as_score_reaches_the_target():
 
     import tasks
     import tasks.toy_reach as toy
-    from elvis_mjx.config import make_config
+    from elvis_mjx.presets import make_config
     from tasks.batched import BatchedEnv
 
     pc = dataclasses.replace(make_config("tiny").planner, **NO_ACTOR)

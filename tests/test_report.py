@@ -11,7 +11,7 @@ import pytest
 from scipy import stats
 
 from elvis_mjx import anchors, report
-from elvis_mjx.outputs import MetricsLogger
+from elvis_mjx.io.outputs import MetricsLogger
 
 
 def _run(folder: pathlib.Path, agent: str, task: str, seed: int, curve: list[tuple[int, float]]) -> pathlib.Path:

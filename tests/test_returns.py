@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from elvis_mjx.returns import (
+from elvis_mjx.model.returns import (
     LambdaScales,
     RunningScale,
     lambda_map,

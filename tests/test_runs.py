@@ -18,11 +18,11 @@ from flax import struct
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from elvis_mjx import checkpoint, runlock  # noqa: E402
+from elvis_mjx.io import checkpoint, runlock  # noqa: E402
 from tests.test_loop import _main  # noqa: E402
 
 HOLD = (
-    "import sys, time; from elvis_mjx import runlock; h = runlock.acquire(sys.argv[1]); print('held', flush=True); "
+    "import sys, time; from elvis_mjx.io import runlock; h = runlock.acquire(sys.argv[1]); print('held', flush=True); "
     "time.sleep(600)"
 )
 
@@ -68,7 +68,7 @@ def test_train_takes_the_lock_for_the_whole_run(tmp_path, capsys, monkeypatch):
             [
                 sys.executable,
                 "-c",
-                "import sys; from elvis_mjx import runlock; runlock.acquire(sys.argv[1])",
+                "import sys; from elvis_mjx.io import runlock; runlock.acquire(sys.argv[1])",
                 cfg.logdir,
             ],
             cwd=ROOT,
@@ -189,7 +189,7 @@ HOOKS = (
     "            die()\n"
     "        return out\n"
     "    return wrapped\n"
-    "from elvis_mjx import checkpoint, loop\n"
+    "from elvis_mjx.io import checkpoint\nfrom elvis_mjx.training import loop\n"
     "if kind == 'chunk':\n"
     "    make = loop.make_run_chunk\n"
     "    loop.make_run_chunk = lambda *a: dying(make(*a))\n"
@@ -214,8 +214,8 @@ def test_kill_resume_soak_ends_as_the_uninterrupted_run(cache_env, tmp_path):
     they run longer than they compile). None runs in this one, whose eager ops may have compiled at
     the suite's other setting and round differently."""
     import train
-    from elvis_mjx.loop import make_trainer
-    from elvis_mjx.outputs import read_metrics
+    from elvis_mjx.io.outputs import read_metrics
+    from elvis_mjx.training.loop import make_trainer
     from tests.conftest import OPTIMIZED, TINY
     from tests.test_loop import _learning_rows
 
@@ -260,7 +260,7 @@ def test_kill_resume_soak_ends_as_the_uninterrupted_run(cache_env, tmp_path):
 
 def assert_same_final_params(trainer, *runs: pathlib.Path) -> None:
     """The parameters of each run folder's newest checkpoint are the same to the bit."""
-    from elvis_mjx.checkpoint import Checkpointer
+    from elvis_mjx.io.checkpoint import Checkpointer
 
     like = jax.eval_shape(trainer.init, trainer.seed_keys(0))
     like = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), like)
@@ -285,9 +285,9 @@ def test_host_memory_stays_flat_over_120_chunks(tmp_path):
     """120 chunks of the loop as train.py runs them (the jitted chunk, its host updates, a metrics
     row each): the resident memory after chunk 120 is within 64 MiB of that after chunk 20, when
     every program has compiled (a carry of ~2 MiB kept per chunk would grow it by ~200 MiB)."""
-    from elvis_mjx.config import make_config
-    from elvis_mjx.loop import make_trainer
-    from elvis_mjx.outputs import MetricsLogger
+    from elvis_mjx.io.outputs import MetricsLogger
+    from elvis_mjx.presets import make_config
+    from elvis_mjx.training.loop import make_trainer
     from tests.conftest import IMAGE, TASK
 
     cfg = make_config(

@@ -152,12 +152,12 @@ def test_train_cli_runs_on_sand_spray(tmp_path):
         ]
     )
     assert rc == 0
-    from elvis_mjx.outputs import read_metrics
+    from elvis_mjx.io.outputs import read_metrics
 
     rows = read_metrics(tmp_path / "run" / "metrics.jsonl")
     last = rows[-1]
     assert np.isfinite(last["eval/r_rms_mm"]) and np.isfinite(last["eval/r_wv_pct"])
-    from elvis_mjx.rollout import read
+    from elvis_mjx.io.rollout import read
 
     ro = read(sorted((tmp_path / "run" / "rollouts").glob("eval_*.npz"))[-1])
     assert ro["height"].shape[0] == ro["qpos"].shape[0] == 25  # the task's own rollout extras, per step

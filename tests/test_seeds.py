@@ -57,7 +57,7 @@ def test_each_seed_of_a_multi_seed_chunk_is_its_lone_run():
     the imagined terms), the same eval
     episodes (starts, first action; most returns to 1e-3).
     Later chunks drift apart: the closed loop amplifies rounding (docs/METRICS.md, --seeds)."""
-    from elvis_mjx.loop import make_trainer, select_seed
+    from elvis_mjx.training.loop import make_trainer, select_seed
 
     lone, multi = make_trainer(_cfg(*LATE)), make_trainer(_cfg(*LATE, f"--seeds={SEEDS}"))
     assert multi.seeds == SEEDS and lone.seeds == 1
@@ -107,8 +107,8 @@ def test_each_seed_of_a_multi_seed_chunk_is_its_lone_run():
 def test_a_multi_seed_run_resumes_logs_evaluates_and_exports(tmp_path, capsys):
     """train.py --seeds 2: interrupted and resumed ends as the uninterrupted run, to the bit; its
     rows carry each seed's values; rollouts per seed; evaluate and export pick a seed by index."""
-    from elvis_mjx.loop import make_trainer
-    from elvis_mjx.outputs import read_metrics
+    from elvis_mjx.io.outputs import read_metrics
+    from elvis_mjx.training.loop import make_trainer
     from tests.test_runs import assert_same_final_params
 
     two = [f"--seeds={SEEDS}", "--seed=5", "--eval-every=100", *LATE]  # an eval ends each segment, as in the whole run

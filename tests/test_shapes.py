@@ -7,9 +7,9 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from elvis_mjx import planner as mppi
 from elvis_mjx.agents.learner import make_learner
-from elvis_mjx.returns import lambda_return
+from elvis_mjx.model import planner as mppi
+from elvis_mjx.model.returns import lambda_return
 from elvis_mjx.shapes import expect
 from tests.test_model import TINY, TINY_AC, random_batch
 

@@ -43,6 +43,17 @@ def test_registry_has_the_20_benchmark_tasks():
     assert len(tasks.DMC_TASKS) == 20
 
 
+def test_the_registry_names_each_modules_tasks():
+    """tasks/__init__.py's table (read without importing the modules) against the modules' own TASKS."""
+    import importlib
+
+    for module in set(tasks._MODULES.values()):
+        classes = importlib.import_module(f"tasks.{module}").TASKS
+        assert {cls.task_name for cls in classes} == {n for n, m in tasks._MODULES.items() if m == module}, module
+        if module in tasks.DOMAIN_TASKS:  # a suite task reads its domain's MJCF
+            assert {cls.domain for cls in classes} == {module}
+
+
 @pytest.mark.parametrize(
     "kwargs",
     [

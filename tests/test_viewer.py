@@ -87,7 +87,7 @@ def test_viewer_scene_modes_and_corrupt_rollout(cartpole_run):
 def test_an_agent_without_reconstructions_shows_its_observations_alone(cartpole_run, tmp_path):
     """A rollout without "recon" and "imagined" (TD-MPC2 reports none: Agent.report) opens; the
     Images panel shows the observation alone and says why. Its video is the observations alone."""
-    from elvis_mjx.outputs import write_video
+    from elvis_mjx.io.outputs import write_video
 
     run = tmp_path / "run"
     shutil.copytree(cartpole_run, run)
@@ -111,7 +111,7 @@ def test_an_agent_without_reconstructions_shows_its_observations_alone(cartpole_
 
 
 def test_viewer_opens_on_the_newest_episode_and_its_curves_have_points(cartpole_run, tmp_path):
-    from elvis_mjx.outputs import read_metrics
+    from elvis_mjx.io.outputs import read_metrics
 
     run = tmp_path / "run"
     shutil.copytree(cartpole_run, run)

@@ -41,8 +41,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import viser
 
-from elvis_mjx.rollout import folder as rollout_folder
-from elvis_mjx.rollout import read as read_rollout
+from elvis_mjx.io.rollout import folder as rollout_folder
+from elvis_mjx.io.rollout import read as read_rollout
 from viewer import scene as scenes
 
 if TYPE_CHECKING:
@@ -219,7 +219,7 @@ class Viewer:
         if mtime == self._metrics_mtime:
             return
         self._metrics_mtime = mtime
-        from elvis_mjx.outputs import read_metrics
+        from elvis_mjx.io.outputs import read_metrics
 
         rows = read_metrics(path)
         for key, _, _ in CURVES:

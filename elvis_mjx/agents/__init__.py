@@ -1,19 +1,34 @@
-"""The agents, one module each, all built from the run's config and task into the contract
-`agents.base.Agent`. Adding an agent: a module with `make(cfg, task)` and one line here."""
+"""The agents, one module each: what makes the agent (its docstring), its own settings (DEFAULTS,
+applied over the presets by elvis_mjx.presets) and `make(cfg, task)`, which builds it into the
+contract `agents.base.Agent`. Reading the defaults loads no JAX. Adding an agent: a module with
+DEFAULTS and `make`, and one line here."""
 
 from __future__ import annotations
 
-from elvis_mjx.agents import dreamerv3, elvis, tdmpc2
-from elvis_mjx.agents.base import Agent, AgentState
+from typing import TYPE_CHECKING
 
-REGISTRY = {"elvis": elvis.make, "dreamerv3": dreamerv3.make, "tdmpc2": tdmpc2.make}
+from elvis_mjx.agents import dreamerv3, elvis, tdmpc2
+
+if TYPE_CHECKING:
+    from elvis_mjx.agents.base import Agent
+
+REGISTRY = {"elvis": elvis, "dreamerv3": dreamerv3, "tdmpc2": tdmpc2}
+
+
+def _module(name: str):
+    if name not in REGISTRY:
+        raise ValueError(f"unknown agent {name!r}; valid: {', '.join(REGISTRY)}")
+    return REGISTRY[name]
+
+
+def defaults(name: str) -> dict:
+    """The settings agent `name` brings with it, by dotted path."""
+    return dict(_module(name).DEFAULTS)
 
 
 def make(cfg, task) -> Agent:
     """The agent `cfg.agent` for `task`."""
-    if cfg.agent not in REGISTRY:
-        raise ValueError(f"unknown agent {cfg.agent!r}; valid: {', '.join(REGISTRY)}")
-    return REGISTRY[cfg.agent](cfg, task)
+    return _module(cfg.agent).make(cfg, task)
 
 
-__all__ = ["REGISTRY", "Agent", "AgentState", "make"]
+__all__ = ["REGISTRY", "defaults", "make"]

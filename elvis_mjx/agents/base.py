@@ -23,8 +23,8 @@ import jax.numpy as jnp
 from flax import struct
 
 if TYPE_CHECKING:  # types only: the contract's batch and beliefs
+    from elvis_mjx.model.rssm import Belief
     from elvis_mjx.replay import Step
-    from elvis_mjx.rssm import Belief
 
 
 NormsT = TypeVar("NormsT")

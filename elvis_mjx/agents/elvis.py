@@ -1,16 +1,26 @@
-"""ELVIS: the RSSM learner with the critic ensemble whose UCB gates λ_t, acting by GMM-MPPI over
-the world model (or by the actor alone with `--planner none`), all as the run's config sets it."""
+"""ELVIS: the RSSM learner (learner.py) with ELVIS's three additions, all as the run's config sets
+them (the dataclass defaults are ELVIS's):
+
+- GMM-MPPI planning over the world model (`planner.*`, policy.py over planner.py): M modes of
+  candidates, scored by the λ-return, the actor's proposals among them; `--planner.enabled false`
+  acts with the actor alone;
+- a critic ensemble (`ac.critics`), whose mean and spread score imagined states;
+- the UCB gate of a time-varying λ_t (`ac.lambda_*`, `ac.ucb_*`; returns.py), one λ-return for
+  actor-critic learning and for the planner's scores; `--ac.lambda-mode fixed` is the ablation.
+"""
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from elvis_mjx.agents import learner
-from elvis_mjx.agents.base import Agent
-
 if TYPE_CHECKING:
+    from elvis_mjx.agents.base import Agent
     from elvis_mjx.config import Config
+
+DEFAULTS: dict = {}  # the config's dataclass defaults are ELVIS's (the paper's and the reference code's)
 
 
 def make(cfg: Config, task) -> Agent:
+    from elvis_mjx.agents import learner  # JAX loads here, not when the defaults are read
+
     return learner.build(cfg, task)

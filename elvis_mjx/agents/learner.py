@@ -22,14 +22,13 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from elvis_mjx import actor_critic as ac
-from elvis_mjx import planner as mppi
-from elvis_mjx import returns as rets
 from elvis_mjx.agents import policy
 from elvis_mjx.agents.base import Agent, AgentState, guarded_step, nonfinite_parts, to_uint8
-from elvis_mjx.optim import make_optimizer
-from elvis_mjx.replay import Step
-from elvis_mjx.rssm import (
+from elvis_mjx.model import actor_critic as ac
+from elvis_mjx.model import planner as mppi
+from elvis_mjx.model import returns as rets
+from elvis_mjx.model.optim import make_optimizer
+from elvis_mjx.model.rssm import (
     Belief,
     WorldModel,
     WorldModelConfig,
@@ -38,6 +37,7 @@ from elvis_mjx.rssm import (
     init_world_model,
     world_model_loss,
 )
+from elvis_mjx.replay import Step
 
 if TYPE_CHECKING:  # the run's config nests this package's configs
     from elvis_mjx.config import Config
@@ -211,7 +211,7 @@ class Parts:
 
 
 def build(cfg: Config, task) -> Agent:
-    """The agent from the run's config (ELVIS and DreamerV3 differ only in it: `config.AGENT_PRESETS`)."""
+    """The agent from the run's config (ELVIS and DreamerV3 differ only in it: their modules' DEFAULTS)."""
     wm_cfg, ac_cfg, plan_cfg = configs(cfg, task.action_size, task.episode_length, task.observation_shape[0])
     learner = make_learner(wm_cfg, ac_cfg)
     nets = learner.nets

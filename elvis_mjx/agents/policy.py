@@ -15,9 +15,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from elvis_mjx import actor_critic as ac
-from elvis_mjx import planner as mppi
-from elvis_mjx.rssm import Belief, WorldModel, features, imagine_actions, initial_belief, where_rows
+from elvis_mjx.model import actor_critic as ac
+from elvis_mjx.model import planner as mppi
+from elvis_mjx.model.rssm import Belief, WorldModel, features, imagine_actions, initial_belief, where_rows
 
 
 class ActState(struct.PyTreeNode):

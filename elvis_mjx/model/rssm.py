@@ -9,71 +9,15 @@ Shapes: B batch, T time, D deter, S x C stoch, E embed, A action, F = D + S*C fe
 
 from __future__ import annotations
 
-import dataclasses
-from typing import ClassVar
-
 import jax
 import jax.numpy as jnp
 import optax
 from flax import linen as nn
 from flax import struct
 
-from elvis_mjx.networks import MLP, Decoder, Encoder, LayerNormGRU, TwoHot
-from elvis_mjx.optim import OPTIMIZERS
+from elvis_mjx.config.sections import WorldModelConfig
+from elvis_mjx.model.networks import MLP, Decoder, Encoder, LayerNormGRU, TwoHot
 from elvis_mjx.shapes import expect
-
-
-@dataclasses.dataclass(frozen=True)
-class WorldModelConfig:
-    """Sizes, loss weights and optimiser of the world model (the `wm` section of a run's config;
-    the reference code's settings, DreamerV3 'S'-like sizes)."""
-
-    FROM_TASK: ClassVar[frozenset] = frozenset({"action_size", "image_size"})  # set by the agent's build
-
-    action_size: int = 1
-    image_size: int = 64
-    deter: int = 512  # GRU memory size D
-    stoch: int = 32  # categorical latents S
-    classes: int = 32  # classes per latent C
-    hidden: int = 512  # MLP width
-    depth: int = 32  # CNN base channels
-    unimix: float = 0.01  # uniform mixture in the latent categoricals
-    num_bins: int = 101  # two-hot bins for reward and value (symlog space)
-    bin_limit: float = 10.0  # two-hot bins span [-limit, limit] in symlog space
-    kl_free: float = 1.0  # free nats per time step (summed over latents)
-    dyn_scale: float = 1.0  # weight of the dynamics KL(sg(post) || prior) (reference 1.0; DreamerV3 0.5)
-    rep_scale: float = 0.1  # weight of the representation KL(post || sg(prior))
-    dtype: str = "float32"  # compute dtype: float32 | bfloat16 (params stay float32)
-    unroll: int = 1
-    """time steps per loop iteration in the world model's scans (filtering, imagination, the actor's
-    proposals): the same numbers with fewer, larger loop bodies (a GPU latency lever)"""
-    optimizer: str = "adam"  # adam (the reference's) | laprop (DreamerV3's: LaProp with adaptive gradient clipping)
-    lr: float = 1e-4  # learning rate
-    eps: float = 1e-8  # the optimiser's epsilon
-    clip: float = 10.0  # adam: global-norm gradient clip; laprop: the AGC ratio (DreamerV3 0.3)
-    warmup: int = 0  # updates over which the learning rate ramps up from 0 (0 = none; DreamerV3 1000)
-
-    def __post_init__(self):
-        if self.optimizer not in OPTIMIZERS:
-            raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, got {self.optimizer!r}")
-        if self.warmup < 0:
-            raise ValueError(f"warmup must be >= 0 updates, got {self.warmup}")
-        if self.dtype not in ("float32", "bfloat16"):
-            raise ValueError(f"dtype must be float32 or bfloat16, got {self.dtype!r}")
-        for name in ("num_bins", "unroll"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.image_size < 16 or self.image_size % 16:
-            # The encoder halves the image 4 times and the decoder grows it back from image_size / 16.
-            raise ValueError(f"the world model needs an image size that is a multiple of 16, got {self.image_size}")
-
-    @property
-    def feat_size(self) -> int:
-        return self.deter + self.stoch * self.classes
-
-    @property
-    def jnp_dtype(self):
-        return {"float32": jnp.float32, "bfloat16": jnp.bfloat16}[self.dtype]
 
 
 class Belief(struct.PyTreeNode):
@@ -122,7 +66,7 @@ class WorldModel(nn.Module):
     cfg: WorldModelConfig
 
     def setup(self):
-        c, dt = self.cfg, self.cfg.jnp_dtype
+        c, dt = self.cfg, jnp.dtype(self.cfg.dtype)
         self.encoder = Encoder(c.depth, dt)
         self.decoder = Decoder(c.depth, c.image_size, dt)
         self.img_in = MLP(c.hidden, 1, dtype=dt)

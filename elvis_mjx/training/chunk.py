@@ -15,7 +15,7 @@ from flax import struct
 from elvis_mjx import replay as buffer
 from elvis_mjx.agents.base import Agent, AgentState
 from elvis_mjx.config import Config
-from elvis_mjx.updates import Updates
+from elvis_mjx.training.updates import Updates
 from tasks.base import EnvState
 from tasks.batched import BatchedEnv
 

@@ -1,4 +1,4 @@
-"""Run outputs: metrics.jsonl + TensorBoard, curves.png, eval videos (rollout files: elvis_mjx.rollout).
+"""Run outputs: metrics.jsonl + TensorBoard, curves.png, eval videos (rollout files: elvis_mjx.io.rollout).
 
 Metric names are namespaced: `train/` (acting and learning statistics), `eval/` (evaluation
 returns), `loss/` (loss terms), `perf/` (throughput); docs/METRICS.md explains each.

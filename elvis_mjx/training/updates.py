@@ -17,59 +17,9 @@ from jax.sharding import Mesh
 
 from elvis_mjx import replay as buffer
 from elvis_mjx.agents.base import Agent
-from elvis_mjx.placement import abstract_on
+from elvis_mjx.config.sections import TrainConfig
 from elvis_mjx.shapes import expect
-
-
-@dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    """The replay and the schedule of updates on it (the `train` section of a run's config)."""
-
-    replay_capacity: int = 1_000_000  # replay capacity in transitions (all envs together)
-    batch_size: int = 16  # sequences per update
-    seq_len: int = 64  # sequence length per update
-    seed_steps: int = 5_000
-    """agent steps (all envs) of uniform random actions before learning; with seed pretraining, up to
-    the end of the chunk they end in (and until the replay holds a seq_len window), since the
-    pretraining runs between chunks"""
-    pretrain_updates: int = -1
-    """updates on the seed data before the first policy action, right before the chunk after the seed
-    phase (world model only for elvis/dreamerv3; -1 = seed_steps x the run's updates per agent step,
-    the reference's seed pretraining; 0 = none)"""
-    train_every: int = 1  # loop steps between update phases
-    updates_per_train: int = 1  # gradient updates per update phase
-    update_placement: str = "auto"
-    """where update phases run: scan (inside the chunk's lax.scan, as docs/DESIGN.md, Data flow) | host
-    (the chunk's due updates as top-level jitted calls right after it; XLA:CPU runs an update ~3x
-    slower inside lax.scan) | auto (host on CPU, scan on GPU/TPU)"""
-    warm_windows: bool = True
-    """replay stores each step's posterior belief and replayed windows start from it (refreshed by
-    every update, as the reference's update_latents_inplace); false: windows start from a zero belief"""
-
-    def __post_init__(self):
-        for name in ("batch_size", "seq_len", "train_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.updates_per_train < 0 or self.seed_steps < 0:
-            raise ValueError("updates_per_train and seed_steps must be >= 0")
-        if self.pretrain_updates < -1:
-            raise ValueError(f"pretrain_updates must be >= -1 (-1 = automatic), got {self.pretrain_updates}")
-        if self.update_placement not in ("auto", "scan", "host"):
-            raise ValueError(f"update_placement must be auto, scan or host, got {self.update_placement!r}")
-
-    def replay_ratio(self, num_envs: int) -> float:
-        """Replayed sequence steps per agent env step."""
-        return self.updates_per_train * self.batch_size * self.seq_len / (self.train_every * num_envs)
-
-    def updates_per_step(self, num_envs: int) -> float:
-        """Gradient updates per agent env step."""
-        return self.updates_per_train / (self.train_every * num_envs)
-
-    def pretrain_update_count(self, num_envs: int) -> int:
-        """Seed pretraining updates: the explicit count, or seed_steps x updates per agent step."""
-        if self.pretrain_updates >= 0 or self.updates_per_train == 0:
-            return max(self.pretrain_updates, 0)
-        return round(self.seed_steps * self.updates_per_train / (self.train_every * num_envs))
+from elvis_mjx.training.placement import abstract_on
 
 
 @dataclasses.dataclass(frozen=True)

@@ -18,7 +18,6 @@ keeps the largest weight.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 
 import jax
@@ -26,75 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from elvis_mjx.config.sections import PlannerConfig
 from elvis_mjx.shapes import expect
-
-
-@dataclasses.dataclass(frozen=True)
-class PlannerConfig:
-    """GMM-MPPI over the world model (the `planner` section of a run's config; the paper's and the
-    reference code's settings)."""
-
-    enabled: bool = True  # act by planning; false: act with the actor alone, Dreamer-style
-    horizon: int = 16  # planning horizon H
-    modes: int = 10  # GMM modes M (1 = plain MPPI, the no-GMM ablation)
-    samples: int = 64  # samples per mode K
-    iterations: int = 6  # planner iterations L
-    elites: int = 8  # elites per mode used in the weights (the reference code's; 0 = all K, the paper's)
-    temperature: float = 0.5  # planner temperature tau
-    delta: float = 1e-6  # delta in the weights' G / (G* + delta)
-    eps: float = 1e-6  # added to each mode's variance
-    min_std: float = 0.1  # smallest planner std
-    max_std: float = 1.0  # largest planner std
-    policy_samples_min: int = 6  # actor candidates in the first mode (the reference's num_pi_trajs)
-    policy_samples_max: int = 58  # actor candidates in the last mode (spread linearly; reference: samples - 6)
-    select: str = "mean"
-    """action: mean (first action of the best mode's mean, the paper's) | gumbel (the reference code's: a
-    Gumbel-max draw among every mode's elites, p ∝ exp(G - max G), and its first action)"""
-    weights: str = "paper"
-    """each mode's weights over its elites: paper (softmax((1/τ) G/(G* + δ)), G* the best of all modes) |
-    reference (the reference code's softmax(τ G), τ = `temperature` as a multiplier)"""
-    init: str = "blend"
-    """each mode's starting mean: blend (the paper's α_m-blend of the actor's prior with the shifted warm
-    start, uniform random at an episode's first plan) | shift (the reference code's: the shifted warm start
-    with its last step 0, all zeros at an episode's first plan; the actor enters as candidates only)"""
-    sample_latents: bool = False
-    """roll candidates out on sampled latents (the reference code's) instead of the latents' mode, with
-    which every candidate of a call sees the same imagined dynamics; one key per call either way"""
-    top_k: int = 8  # best samples kept per step for the viewer
-    reuse_policy_scores: bool = True  # score the actor's candidates once per call, not per iteration
-    uncertainty_bonus: float = 0.01
-    """while training, the planner's score adds this x sum_t bonus_depth^t of the normalised gate signal
-    (optimism where the critics disagree; the reference's unc_beta; 0 = off)"""
-    bonus_depth: float = 0.97  # the bonus's per-step decay (the reference's gamma_depth)
-    explore_std: float = -1.0
-    """std of the Gaussian noise on the executed action while training (-1 = the chosen mode's planner
-    std at its first step, the reference's; 0 = none)"""
-
-    def __post_init__(self):
-        for name in ("horizon", "modes", "samples", "iterations"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.temperature <= 0:
-            raise ValueError("planner temperature must be > 0")
-        if not 0 < self.min_std <= self.max_std:
-            raise ValueError("need 0 < min_std <= max_std")
-        for name, allowed in (
-            ("select", ("mean", "gumbel")),
-            ("weights", ("paper", "reference")),
-            ("init", ("blend", "shift")),
-        ):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
-        if self.policy_samples_max > self.samples or self.policy_samples_min > self.policy_samples_max:
-            raise ValueError(
-                f"need policy_samples_min ({self.policy_samples_min}) <= policy_samples_max "
-                f"({self.policy_samples_max}) <= samples ({self.samples})"
-            )
-
-    @property
-    def alphas(self) -> jax.Array:
-        """Policy-random mixing α_m, evenly spaced in (0, 1), distinct per mode."""
-        return (jnp.arange(self.modes) + 0.5) / self.modes
 
 
 class PlannerState(struct.PyTreeNode):
@@ -177,7 +109,7 @@ def initial_means(state: PlannerState, prior_actions: jax.Array, key: jax.Array,
     rand = jax.random.uniform(key, (cfg.modes, cfg.horizon, a_dim), minval=-1.0, maxval=1.0)
     # The random part is each mode's own warm-started mean once one exists (modes keep identity).
     base = jnp.where(state.initialised, state.mean, rand)
-    alpha = cfg.alphas[:, None, None]
+    alpha = ((jnp.arange(cfg.modes) + 0.5) / cfg.modes)[:, None, None]  # α_m, evenly spaced in (0, 1)
     return alpha * prior_actions[None] + (1 - alpha) * base
 
 

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-OPTIMIZERS = ("adam", "laprop")
+from elvis_mjx.config.sections import OPTIMIZERS
 
 
 def clip_by_agc(clip: float, pmin: float = 1e-3) -> optax.GradientTransformation:

@@ -1,20 +1,20 @@
 """The run's config: a frozen tree of dataclasses whose fields document themselves in `--help`.
 
-`Config` holds the run's own settings and one section per part, each defaulted once, in the part's
-own module:
+`Config` holds the run's own settings and one section per part (elvis_mjx.config.sections; the
+`env` section is tasks.config.EnvConfig), all plain Python, so that a command line is read and
+checked before JAX loads:
 
-    env      tasks.base.EnvConfig             what the run changes of its task
-    train    elvis_mjx.updates.TrainConfig    replay and the update schedule
-    wm       elvis_mjx.rssm.WorldModelConfig  world model and its optimiser
-    ac       elvis_mjx.actor_critic.ActorCriticConfig  imagination, λ-return, actor, critics
-    planner  elvis_mjx.planner.PlannerConfig  GMM-MPPI
-    tdmpc2   elvis_mjx.agents.tdmpc2.TDMPC2Config  the TD-MPC2 baseline
+    env      EnvConfig          what the run changes of its task
+    train    TrainConfig        replay and the update schedule
+    wm       WorldModelConfig   world model and its optimiser
+    ac       ActorCriticConfig  imagination, λ-return, actor, critics
+    planner  PlannerConfig      GMM-MPPI
+    tdmpc2   TDMPC2Config       the TD-MPC2 baseline
 
 Every setting has a dotted path ("planner.modes", "num_envs") and a flag (`--planner.modes`,
-`--num-envs`). The dataclass defaults are the paper's and the reference code's settings. A preset is
-a small block of changes by path; presets stack (`--preset default,paper`), and an agent brings
-its own block (`AGENT_PRESETS`), applied after the presets and before the flags. The resolved
-config is saved as `config.json` in the logdir, and a resume checks it.
+`--num-envs`). The dataclass defaults are the paper's and the reference code's settings; presets and
+the agents' own settings change them (elvis_mjx.presets.make_config). The resolved config is saved
+as `config.json` in the logdir, and a resume checks it.
 
 A field's help is its docstring (a string right after it) or else its trailing comment.
 """
@@ -33,14 +33,14 @@ import tokenize
 from collections.abc import Iterator, Mapping
 from dataclasses import field
 
-from elvis_mjx.actor_critic import ActorCriticConfig
-from elvis_mjx.agents.tdmpc2 import TDMPC2Config
-from elvis_mjx.planner import PlannerConfig
-from elvis_mjx.rssm import WorldModelConfig
-from elvis_mjx.updates import TrainConfig
-from tasks.base import EnvConfig
-
-AGENTS = ("elvis", "dreamerv3", "tdmpc2")
+from elvis_mjx.config.sections import (
+    ActorCriticConfig,
+    PlannerConfig,
+    TDMPC2Config,
+    TrainConfig,
+    WorldModelConfig,
+)
+from tasks.config import EnvConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,8 +88,6 @@ class Config:
             errors.append(f"num_envs must be positive, got {self.num_envs}")
         if self.steps < 1:
             errors.append(f"steps must be >= 1, got {self.steps}")
-        if self.agent not in AGENTS:
-            errors.append(f"agent must be one of {', '.join(AGENTS)}, got {self.agent!r}")
         for name in ("chunk_steps", "eval_episodes", "seeds"):
             if getattr(self, name) < 1:
                 errors.append(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -289,123 +287,3 @@ RESUMABLE = frozenset(
         "train.update_placement",  # same updates, other placement: results differ only by timing of data
     }
 )
-
-PRESETS: dict[str, dict] = {
-    # Minutes on 2 CPU cores: small nets, short episodes, a small planner.
-    "tiny": {
-        "num_envs": 4,
-        "steps": 2_000,
-        "chunk_steps": 50,
-        "eval_every": 1_000,
-        "eval_episodes": 2,
-        "checkpoint_every": 1_000,
-        "env.episode_length": 50,
-        "train.replay_capacity": 20_000,
-        "train.seed_steps": 200,
-        "train.batch_size": 4,
-        "train.seq_len": 16,
-        "train.train_every": 5,
-        "wm.deter": 64,
-        "wm.stoch": 8,
-        "wm.classes": 8,
-        "wm.hidden": 64,
-        "wm.depth": 8,
-        "wm.num_bins": 63,
-        "ac.hidden": 64,
-        "ac.horizon": 8,
-        "ac.critics": 3,
-        "planner.horizon": 8,
-        "planner.modes": 3,
-        "planner.samples": 16,
-        "planner.iterations": 2,
-        "planner.elites": 4,
-        "planner.policy_samples_min": 2,
-        "planner.policy_samples_max": 8,
-        "tdmpc2.hidden": 64,
-        "tdmpc2.channels": 8,
-        "tdmpc2.num_q": 3,
-        "tdmpc2.iterations": 2,
-        "tdmpc2.num_samples": 48,
-        "tdmpc2.num_elites": 6,
-        "tdmpc2.num_pi_trajs": 2,
-    },
-    # One GPU: the reference's learner at half its world-model width, a 4-mode planner, and
-    # DreamerV3's schedule for DMC: updates of 16 x 64 at replay ratio 512, 0.5 updates per agent
-    # step (8 per loop step of 16 envs; ratio = updates_per_train x batch_size x seq_len /
-    # (train_every x num_envs), so with other --num-envs both scale, and the startup line says them).
-    "default": {
-        "chunk_steps": 100,
-        "eval_every": 10_000,
-        "train.seed_steps": 2_000,
-        "train.replay_capacity": 100_000,
-        "train.updates_per_train": 8,
-        "wm.deter": 256,
-        "wm.hidden": 256,
-        "wm.depth": 16,
-        "wm.classes": 16,
-        "ac.horizon": 15,
-        "planner.modes": 4,
-        "planner.iterations": 4,
-        "planner.horizon": 15,
-        "planner.policy_samples_max": 32,
-        "tdmpc2.hidden": 256,
-        "tdmpc2.channels": 16,
-        "tdmpc2.iterations": 4,
-    },
-    # The paper / public reference code: M=10, K=64 (8 elites, 6..58 actor candidates), L=6, H=16,
-    # 5 critics, 1M replay, eval 10 episodes every 50k steps, 2 updates of 16 x 64 per env step.
-    "paper": {
-        "steps": 500_000,
-        "train.updates_per_train": 32,
-    },
-}
-
-# Settings an agent brings with it, applied over the presets and under explicit flags.
-AGENT_PRESETS: dict[str, dict] = {
-    "elvis": {},
-    # DreamerV3 (danijar/dreamerv3, dreamerv3/configs.yaml) is the ELVIS learner without ELVIS's
-    # additions: one critic, a fixed λ, acting with the actor alone. Its own choices: REINFORCE with
-    # entropy 3e-4 on returns scaled by max(1, P95 - P5), no per-step ρ^t weights, a slow critic at
-    # rate 0.02, discount 1 - 1/333, the critic's extra loss on replayed states (repval 0.3), KL
-    # scales dyn 1.0 / rep 0.1 (the dataclass defaults), and LaProp with adaptive gradient
-    # clipping 0.3, lr 4e-5, eps 1e-20 and 1,000 warm-up updates for every part.
-    "dreamerv3": {
-        "ac.critics": 1,
-        "ac.lambda_mode": "fixed",
-        "planner.enabled": False,
-        "ac.entropy": 3e-4,
-        "ac.rho": 1.0,
-        "ac.slow_critic_rate": 0.02,
-        "ac.discount": 0.997,
-        "ac.repval": 0.3,
-        **{
-            f"{part}.{k}": v
-            for part in ("wm", "ac")
-            for k, v in {"optimizer": "laprop", "lr": 4e-5, "eps": 1e-20, "clip": 0.3, "warmup": 1000}.items()
-        },
-        "ac.actor_eps": 1e-20,
-    },
-    "tdmpc2": {},
-}
-
-
-def preset_names(preset: str) -> list[str]:
-    """'default,paper' -> ['default', 'paper']; ValueError for an unknown name."""
-    names = [n.strip() for n in preset.split(",") if n.strip()]
-    unknown = [n for n in names if n not in PRESETS]
-    if unknown or not names:
-        raise ValueError(f"unknown preset {preset!r}; valid: {', '.join(PRESETS)} (comma-separated to stack)")
-    return names
-
-
-def make_config(preset: str = "default", changes: Mapping[str, object] | None = None, **top) -> Config:
-    """Dataclass defaults, then the presets in order, then the agent's block, then `changes` (dotted
-    paths) and `top` (top-level fields, as keywords). None values are ignored."""
-    given = {k: v for k, v in {**(changes or {}), **top}.items() if v is not None}
-    values: dict = {}
-    for name in preset_names(preset):
-        values |= PRESETS[name]
-    agent = given.get("agent", values.get("agent", Config.agent))
-    values |= AGENT_PRESETS.get(agent, {})
-    values |= given
-    return Config().set(values)

@@ -18,9 +18,9 @@ import numpy as np
 
 from elvis_mjx import replay as buffer
 from elvis_mjx.agents.base import Agent
-from elvis_mjx.chunk import TrainCarry, seed_axis
 from elvis_mjx.config import Config
-from elvis_mjx.updates import Updates
+from elvis_mjx.training.chunk import TrainCarry, seed_axis
+from elvis_mjx.training.updates import Updates
 
 
 def make_host_loop(seeds: int) -> Callable:

@@ -178,10 +178,3 @@ def ucb_lambdas(
 def fixed_lambdas(like, lam: float) -> jax.Array:
     """The fixed-λ ablation: λ_t ≡ lam."""
     return jnp.full(like.shape, lam, like.dtype)
-
-
-def episode_discount(episode_length: int) -> float:
-    """γ from the episode length T in agent steps, as ELVIS's reference and TD-MPC2 derive it:
-    clip(1 - 5/T, 0.95, 0.995) (0.99 for 500 steps)."""
-    frac = episode_length / 5
-    return float(min(max((frac - 1) / frac, 0.95), 0.995))

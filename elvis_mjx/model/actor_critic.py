@@ -20,79 +20,10 @@ import jax.numpy as jnp
 from flax import linen as nn
 from flax import struct
 
-from elvis_mjx import returns as rets
-from elvis_mjx.networks import MLP, TwoHot, ensemble
-from elvis_mjx.optim import OPTIMIZERS
-from elvis_mjx.rssm import Belief, WorldModel, WorldModelConfig, features
-
-
-@dataclasses.dataclass(frozen=True)
-class ActorCriticConfig:
-    """Imagination, the shared return, the actor and the critics (the `ac` section of a run's config;
-    the reference code's settings, `elvis/d_config.yaml`)."""
-
-    horizon: int = 16  # imagination horizon for actor-critic learning (the reference's imag_horizon)
-    critics: int = 5  # critic ensemble size E (num_q)
-    hidden: int = 256  # actor and critic MLP width (the reference's mlp_dim)
-    layers: int = 2  # actor and critic MLP depth
-    discount: float = 0.0
-    """discount gamma (0 = from the episode length T as the reference: clip(1 - 5/T, 0.95, 0.995),
-    0.99 for 500 agent steps)"""
-    rho: float = 0.99  # per-imagined-step weight rho^t of the actor and critic losses
-    lambda_mode: str = "ucb"  # ucb (UCB-gated lambda_t) | fixed (ablation and DreamerV3)
-    lambda_fixed: float = 0.95  # lambda when lambda_mode is fixed
-    lambda_schedule: str = "sigmoid"  # linear (paper equation) | sigmoid (reference code)
-    lambda_min: float = 0.1  # smallest lambda_t (lam_min)
-    lambda_max: float = 0.95  # largest lambda_t (gae_lambda)
-    ucb_beta: float = 0.1  # UCB = mean + beta * std over critics (unc_sigma)
-    ucb_after_return: float = 10.0
-    """lambda_t is gated by the critics' relative spread until an eval's mean return exceeds this, then
-    by UCB (the reference's ucb_auto_ep_return)"""
-    norm_rate: float = 0.01  # EMA rate of the lambda gate's running scales (tau)
-    actor_grad: str = "reinforce"
-    """actor gradient: reinforce (log-prob times normalised advantage, the reference) | dynamics
-    (backprop through the world model)"""
-    entropy: float = 0.3  # actor entropy bonus (on advantages normalised by the return scale)
-    min_std: float = 0.1  # the actor's smallest std
-    max_std: float = 1.0  # the actor's largest std
-    slow_critic_rate: float = 0.01  # EMA rate of the slow critics that regularise the critics
-    slowreg: float = 1.0  # weight of the critics' regression towards the slow critics
-    return_norm_rate: float = 0.01  # EMA rate of the return scale S (of G_0's P95 - P5, at least 1)
-    repval: float = 0.0
-    """weight of the critics' extra loss on replayed states: their λ-return along the replayed window
-    from real rewards, bootstrapped with the imagined returns (DreamerV3's repval, 0.3; 0 = off, the
-    reference's)"""
-    optimizer: str = "adam"  # adam (the reference's) | laprop (DreamerV3's), for the actor and the critics
-    lr: float = 3e-5  # actor and critic learning rate
-    eps: float = 1e-8  # the critics' optimiser epsilon
-    actor_eps: float = 1e-5  # the actor's optimiser epsilon (the reference's)
-    clip: float = 10.0
-    """gradient clip of the actor and of the critics, each its own (adam: global norm; laprop: the AGC
-    ratio)"""
-    warmup: int = 0  # updates over which the learning rates ramp up from 0 (0 = none; DreamerV3 1000)
-
-    def __post_init__(self):
-        if self.optimizer not in OPTIMIZERS:
-            raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, got {self.optimizer!r}")
-        if self.warmup < 0:
-            raise ValueError(f"warmup must be >= 0 updates, got {self.warmup}")
-        if self.lambda_mode not in ("ucb", "fixed"):
-            raise ValueError(f"lambda_mode must be 'ucb' or 'fixed', got {self.lambda_mode!r}")
-        if self.lambda_schedule not in ("linear", "sigmoid"):
-            raise ValueError(f"lambda_schedule must be 'linear' or 'sigmoid', got {self.lambda_schedule!r}")
-        if self.actor_grad not in ("reinforce", "dynamics"):
-            raise ValueError(f"actor_grad must be 'reinforce' or 'dynamics', got {self.actor_grad!r}")
-        if self.discount < 0 or self.discount >= 1:
-            raise ValueError(f"discount must be in [0, 1) (0 = from the episode length), got {self.discount}")
-        for name in ("horizon", "hidden"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.critics < 1:
-            raise ValueError("critics must be >= 1")
-
-    def for_episodes(self, episode_length: int) -> ActorCriticConfig:
-        """This config with a discount of 0 replaced by the episode-length heuristic."""
-        return dataclasses.replace(self, discount=self.discount or rets.episode_discount(episode_length))
+from elvis_mjx.config.sections import ActorCriticConfig, WorldModelConfig
+from elvis_mjx.model import returns as rets
+from elvis_mjx.model.networks import MLP, TwoHot, ensemble
+from elvis_mjx.model.rssm import Belief, WorldModel, features
 
 
 class Actor(nn.Module):
@@ -184,7 +115,7 @@ class Nets:
 
 
 def make_nets(wm_cfg: WorldModelConfig, ac_cfg: ActorCriticConfig) -> Nets:
-    dt = wm_cfg.jnp_dtype
+    dt = jnp.dtype(wm_cfg.dtype)
     return Nets(
         wm=WorldModel(wm_cfg),
         actor=Actor(wm_cfg.action_size, ac_cfg.hidden, ac_cfg.layers, ac_cfg.min_std, ac_cfg.max_std, dt),

@@ -1,5 +1,5 @@
 """The training loop: one jitted `lax.scan` per chunk over agent steps (docs/DESIGN.md, Data flow;
-the chunk itself is elvis_mjx/chunk.py).
+the chunk itself is elvis_mjx/training/chunk.py).
 
 Each scan step, for all B envs at once:
   1. write the current (obs, previous action, reward, cont, is_first) to the on-device replay;
@@ -31,12 +31,12 @@ import tasks
 from elvis_mjx import agents
 from elvis_mjx import replay as buffer
 from elvis_mjx.agents.base import Agent
-from elvis_mjx.chunk import TrainCarry, make_chunk, seed_axis
 from elvis_mjx.config import Config
-from elvis_mjx.placement import make_mesh, make_shard
-from elvis_mjx.rollout import check_seed_index, make_evaluate, make_random_return
-from elvis_mjx.run_chunk import make_run_chunk
-from elvis_mjx.updates import make_updates
+from elvis_mjx.io.rollout import check_seed_index, make_evaluate, make_random_return
+from elvis_mjx.training.chunk import TrainCarry, make_chunk, seed_axis
+from elvis_mjx.training.placement import make_mesh, make_shard
+from elvis_mjx.training.run_chunk import make_run_chunk
+from elvis_mjx.training.updates import make_updates
 from tasks.batched import BatchedEnv
 
 
