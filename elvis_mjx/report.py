@@ -9,8 +9,10 @@ performance profile of each agent with stratified-bootstrap intervals (Agarwal e
 A run is a train.py folder (config.json, metrics.jsonl), or each seed of a multi-seed folder (--seeds);
 its agent and task come from config.json,
 its frames are agent steps x the action repeat. Across tasks each run counts with its last eval
-return, normalised by the DMC maximum of 1000. Writes DIR/report.md, DIR/curves.png and
-DIR/aggregates.png (DIR defaults to report/).
+return, normalised by the most its episode can earn (`episode_max`: for the DMC tasks and toy_reach
+the episode's control steps, 1,000 for DMC's 500 agent steps at action repeat 2, 100 for the tiny
+preset's 50; 100 for sand_spray); the report's table says which. Writes DIR/report.md, DIR/curves.png
+and DIR/aggregates.png (DIR defaults to report/).
 """
 
 from __future__ import annotations
@@ -24,8 +26,8 @@ import sys
 import numpy as np
 
 from elvis_mjx import anchors
+from tasks import DMC_TASKS, TaskConfig, default_config
 
-MAX_RETURN = 1000.0  # a DMC episode of 1000 control steps earns at most 1000
 TAUS = np.linspace(0.0, 1.0, 21)  # performance-profile thresholds on the normalised score
 
 
@@ -37,6 +39,27 @@ class Run:
     seed: int
     frames: np.ndarray  # int [n] environment frames at each eval
     returns: np.ndarray  # [n] mean eval return there
+    max_return: float  # the most one episode can earn (episode_max): the normaliser across tasks
+    max_note: str  # how, in words: "500 agent steps x action repeat 2"
+
+
+def episode_max(task: str, env: dict) -> tuple[float, str]:
+    """(the most one episode of `task` can earn, how in words) for a run's `env` config section.
+
+    The DMC tasks and toy_reach earn at most 1 per control step (dm_control's rewards lie in [0, 1];
+    toy_reach's is 1 - distance / (2 sqrt 2)), summed over the action repeat: an episode earns at
+    most its agent steps x the action repeat, 1000 for DMC's 500 agent steps at repeat 2. sand_spray's
+    reward is 100 x the fall of the layer's mean deviation (1 on the bare panel, 0 when even) less
+    the waste, so its episodes earn at most 100, whatever their length."""
+    if task == "sand_spray":
+        return 100.0, "100 x the fall of the mean deviation from 1"
+    if task not in DMC_TASKS and task != "toy_reach":
+        raise ValueError(f"no known maximum return for task {task!r}")
+    repeat = int(env.get("action_repeat", 2))
+    length = int(env.get("episode_length", 0))
+    if not length:  # 0: the task's own (EnvConfig); DMC's is TaskConfig's (no MuJoCo loaded for it)
+        length = (TaskConfig() if task in DMC_TASKS else default_config(task)).episode_length
+    return float(length * repeat), f"{length} agent steps x action repeat {repeat}, at most 1 per control step"
 
 
 def load(path: pathlib.Path) -> list[Run]:
@@ -51,6 +74,10 @@ def load(path: pathlib.Path) -> list[Run]:
         rows = [json.loads(line) for line in (path / "metrics.jsonl").read_text().splitlines() if line.strip()]
     evals = sorted((r["step"], r) for r in rows if "eval/return_mean" in r)
     repeat = cfg.get("env", {}).get("action_repeat", 2)
+    try:
+        top, note = episode_max(cfg["task"], cfg.get("env", {}))
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from err
     frames = np.array([s * repeat for s, _ in evals], dtype=np.int64)
     seed, seeds = cfg.get("seed", 0), cfg.get("seeds", 1)
     if seeds == 1:
@@ -58,7 +85,7 @@ def load(path: pathlib.Path) -> list[Run]:
     else:
         per_seed = np.array([r["seeds"]["eval/return_mean"] for _, r in evals], dtype=np.float64).reshape(-1, seeds)
         returns = list(per_seed.T)  # a seed's non-finite eval (null) reads as NaN
-    return [Run(path, cfg["agent"], cfg["task"], seed + i, frames, ret) for i, ret in enumerate(returns)]
+    return [Run(path, cfg["agent"], cfg["task"], seed + i, frames, ret, top, note) for i, ret in enumerate(returns)]
 
 
 # ---------------------------------------------------------------- the aggregate statistics
@@ -108,12 +135,13 @@ def mean_interval(values: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[
 
 
 def score_matrix(runs: list[Run], tasks: list[str]) -> np.ndarray:
-    """[runs per task, tasks] normalised last-eval scores of one agent; tasks with fewer runs are
-    filled by resampling their own runs (deterministically, cycling), as the matrix must be full."""
+    """[runs per task, tasks] last-eval scores of one agent, each run's return over its episode's
+    maximum (Run.max_return); tasks with fewer runs are filled by resampling their own runs
+    (deterministically, cycling), as the matrix must be full."""
     cols = []
     n = max(sum(1 for r in runs if r.task == t) for t in tasks)
     for t in tasks:
-        vals = [r.returns[-1] / MAX_RETURN for r in runs if r.task == t and len(r.returns)]
+        vals = [r.returns[-1] / r.max_return for r in runs if r.task == t and len(r.returns)]
         cols.append([vals[i % len(vals)] for i in range(n)])
     return np.array(cols).T
 
@@ -127,8 +155,8 @@ def report(runs: list[Run], out: pathlib.Path, reps: int = 2000) -> str:
     tasks = sorted({r.task for r in runs})
     lines = ["## Per task: last eval return (mean over runs, 95% bootstrap interval)", ""]
     lines += [
-        "| task | agent | runs | frames | return | DreamerV3 | TD-MPC2 | DrQ-v2 |",
-        "|---|---|---|---|---|---|---|---|",
+        "| task | agent | runs | frames | return | episode max | DreamerV3 | TD-MPC2 | DrQ-v2 |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for t in tasks:
         for a in agents:
@@ -139,10 +167,20 @@ def report(runs: list[Run], out: pathlib.Path, reps: int = 2000) -> str:
             m, lo, hi = mean_interval(np.array([r.returns[-1] for r in mine]), reps)
             pub = [anchors.at(name, t, frames) for name in anchors.NAMES]
             cells = ["–" if np.isnan(v) else f"{v:.1f}" for v in pub]
+            tops = " / ".join(f"{v:,.0f}" for v in sorted({r.max_return for r in mine}))
             lines.append(
-                f"| {t} | {a} | {len(mine)} | {frames:,} | {m:.1f} [{lo:.1f}, {hi:.1f}] | " + " | ".join(cells) + " |"
+                f"| {t} | {a} | {len(mine)} | {frames:,} | {m:.1f} [{lo:.1f}, {hi:.1f}] | {tops} | "
+                + " | ".join(cells)
+                + " |"
             )
-    lines += ["", "## Across tasks (normalised by 1000, stratified bootstrap over runs, 95% intervals)", ""]
+    lines += [
+        "",
+        "## Across tasks (normalised by the episode's maximum return, stratified bootstrap over runs, 95% intervals)",
+    ]
+    notes = "; ".join(
+        f"{t} {v:,.0f} ({how})" for t, v, how in sorted({(r.task, r.max_return, r.max_note) for r in runs})
+    )
+    lines += ["", f"Each run's last eval return over the most its episode can earn (episode max): {notes}.", ""]
     lines += ["| agent | runs x tasks | IQM | optimality gap |", "|---|---|---|---|"]
     profiles = {}
     for a in agents:

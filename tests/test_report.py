@@ -14,11 +14,12 @@ from elvis_mjx import anchors, report
 from elvis_mjx.io.outputs import MetricsLogger
 
 
-def _run(folder: pathlib.Path, agent: str, task: str, seed: int, curve: list[tuple[int, float]]) -> pathlib.Path:
+def _run(
+    folder: pathlib.Path, agent: str, task: str, seed: int, curve: list[tuple[int, float]], env: dict | None = None
+) -> pathlib.Path:
     folder.mkdir(parents=True)
-    (folder / "config.json").write_text(
-        json.dumps({"agent": agent, "task": task, "seed": seed, "env": {"action_repeat": 2}})
-    )
+    env = {"action_repeat": 2} if env is None else env
+    (folder / "config.json").write_text(json.dumps({"agent": agent, "task": task, "seed": seed, "env": env}))
     log = MetricsLogger(folder, tensorboard=False)
     for step, value in curve:
         log.log(step, {"train/episode_return": 0.0})
@@ -75,6 +76,37 @@ def test_report_on_synthetic_runs_gives_the_known_numbers(tmp_path):
     assert f"| {stats.trim_mean(s_b, 0.25, axis=None):.3f} [" in agg
     assert f"| {1 - np.mean(np.minimum(s_b, 1)):.3f} [" in agg
     assert (out / "curves.png").stat().st_size > 10_000 and (out / "aggregates.png").stat().st_size > 5_000
+
+
+def test_each_run_is_normalised_by_its_episodes_maximum_return(tmp_path):
+    # Rewards are at most 1 per control step, summed over the action repeat (sand_spray: 100 an
+    # episode); the env section as train.py writes it, episode_length 0 being the task's own.
+    cases = [  # (task, env, last eval return, the episode's maximum)
+        ("toy_reach", {"action_repeat": 1, "episode_length": 50}, 25.0, 50.0),
+        ("toy_reach", {"action_repeat": 2, "episode_length": 0}, 50.0, 100.0),  # toy_reach's own 50 steps
+        ("cartpole_swingup", {"action_repeat": 2, "episode_length": 0}, 500.0, 1000.0),  # DMC's own 500
+        ("cartpole_swingup", {"action_repeat": 2, "episode_length": 50}, 50.0, 100.0),  # the tiny preset's
+        ("sand_spray", {"action_repeat": 2, "episode_length": 0}, 50.0, 100.0),
+    ]
+    folders = [
+        _run(tmp_path / f"run{i}", "elvis", task, i, [(1_000, ret / 2), (2_000, ret)], env)
+        for i, (task, env, ret, _) in enumerate(cases)
+    ]
+    out = tmp_path / "out"
+    assert report.main([*map(str, folders), "--out", str(out), "--reps", "50"]) == 0
+    text = (out / "report.md").read_text()
+    # Every run earned half its maximum: IQM 0.5 and optimality gap 0.5, with no spread.
+    agg = next(line for line in text.splitlines() if line.startswith("| elvis |"))
+    assert agg == "| elvis | 2 x 3 | 0.500 [0.500, 0.500] | 0.500 [0.500, 0.500] |"
+    runs = [r for f in folders for r in report.load(f)]
+    assert [r.max_return for r in runs] == [top for *_, top in cases]
+    s = report.score_matrix(runs, ["cartpole_swingup", "sand_spray", "toy_reach"])
+    np.testing.assert_allclose(s, np.full((2, 3), 0.5))
+    assert "normalised by the episode's maximum return" in text
+    assert "cartpole_swingup 1,000 (500 agent steps x action repeat 2" in text
+    assert "toy_reach 50 (50 agent steps x action repeat 1" in text
+    row = next(line for line in text.splitlines() if line.startswith("| cartpole_swingup | elvis |"))
+    assert "| 100 / 1,000 |" in row  # the per-task table's episode max: both runs' normalisers
 
 
 def test_report_on_a_real_tiny_run_and_bad_input(full_run, tmp_path, capsys):
