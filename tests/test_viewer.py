@@ -159,6 +159,44 @@ def test_viewer_exports_an_episode_without_touching_the_views(cartpole_run):
         app.close()
 
 
+def test_equal_mode_scores_give_equal_bars():
+    from viewer.scene import mode_bars
+
+    # The three modes: 0.2328 each in their labels, apart by float noise (1e-5).
+    noisy = mode_bars(np.array([0.23281, 0.232805, 0.2328], np.float32))
+    assert noisy[0] == 100.0 and noisy.min() > 99.8, noisy  # was 100, ~50 and 0
+    np.testing.assert_array_equal(mode_bars(np.full(3, 0.2328, np.float32)), [100.0, 100.0, 100.0])
+    np.testing.assert_array_equal(mode_bars(np.zeros(2)), [100.0, 100.0])
+    # A range wider than 5% of the largest |score|: the best full, the worst empty, between in proportion.
+    np.testing.assert_allclose(mode_bars([1.0, 0.5, 0.75]), [100.0, 0.0, 50.0])
+    # A narrower one spans 5% of it: 0.2 short of the best in a span of 0.5 is 60% of a bar.
+    np.testing.assert_allclose(mode_bars([10.0, 9.8]), [100.0, 60.0])
+    np.testing.assert_allclose(mode_bars([-9.8, -10.0]), [100.0, 60.0])
+    # The planner's -inf for a non-finite plan: an empty bar, the others as without it.
+    np.testing.assert_allclose(mode_bars([1.0, -np.inf, 0.0]), [100.0, 0.0, 0.0])
+    np.testing.assert_array_equal(mode_bars([-np.inf, np.nan]), [0.0, 0.0])
+
+
+def test_the_planner_panel_draws_equal_scores_as_equal_bars(cartpole_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(cartpole_run, run)
+    newest = sorted((run / "rollouts").glob("eval_*.npz"))[-1]
+    with np.load(newest) as f:
+        kept = {k: f[k] for k in f.files}
+    kept["mode_scores"][3] = [0.23281, 0.232805, 0.2328]  # the tiny preset's 3 modes
+    kept["best_mode"][3] = 0
+    np.savez_compressed(newest, **kept)
+    app, view = _open(run)
+    try:
+        view.show_step(3)
+        values = [bar.value for bar in view.bars[:3]]
+        assert values[0] == 100.0 and min(values) > 99.8, values
+        widths = [view.mode_handles[i].thickness for i in (1, 2)]  # mode 0 is the chosen (best) one
+        assert widths[0] == pytest.approx(widths[1], rel=1e-3), widths
+    finally:
+        app.close()
+
+
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (.ci/run installs it)")
 def test_viewer_in_headless_chromium_with_two_tabs_of_their_own(app, tmp_path):
     from playwright.sync_api import sync_playwright

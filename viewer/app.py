@@ -11,13 +11,15 @@ browser owns (scripts, tests).
 Layout of a view:
   scene      the task's geoms posed from the rollout's qpos (sand_spray: the heightmap as a surface
              and the nozzle); per planner mode, a path: the mode's mean action sequence replayed in
-             the simulator from the current state (colour per mode, width by score rank, the chosen
-             mode thickest, on a white halo); optionally the planner's top samples as thin grey paths.
+             the simulator from the current state (colour per mode, width by its score's bar, the
+             chosen mode thickest, on a white halo); optionally the planner's top samples as thin grey
+             paths.
   Run        status (errors with missing or corrupt files appear here and in the terminal), the
              episode picker (one per eval), reload, and export of the episode as a .viser recording.
   Timeline   step slider, play/pause, playback speed.
-  Planner    one labelled bar per mode in its path's colour (score, normalised over the modes; the
-             chosen mode starred), the action.
+  Planner    one labelled bar per mode in its path's colour (its score's shortfall from the best
+             over the modes' range, equal scores equal bars: scene.mode_bars; the chosen mode
+             starred), the action.
   Images     the 64x64 observation beside the world model's reconstruction; the decoded imagined
              frames of the chosen mode's plan (what the agent reports: TD-MPC2 has no decoder, so its
              observation stands alone, and the panel says so).
@@ -470,15 +472,14 @@ class View:
             return
         means, scores, best = ro["mean"][t], ro["mode_scores"][t], int(ro["best_mode"][t])
         m = means.shape[0]
-        rank = np.argsort(np.argsort(-scores))  # 0 = best score
-        lo, hi = float(scores.min()), float(scores.max())
+        bars = scenes.mode_bars(scores)  # equal scores: equal bars and paths
         show_modes = self.show_modes.value if with_gui else True
         for i in range(m if show_modes else 0):
             # Lifted above the tracked body (one step per mode) so the paths are not hidden inside it.
             pts = self.app.path(ro, t, means[i]) + np.array([0.0, 0.0, 0.25 + 0.08 * i])
             chosen = i == best
             colour = MODE_COLOURS[i % len(MODE_COLOURS)]
-            width = 10.0 if chosen else 3.0 + 4.0 * (1 - rank[i] / max(m - 1, 1))
+            width = 10.0 if chosen else 3.0 + 4.0 * bars[i] / 100.0
             if chosen:  # a white halo under the chosen mode's own colour, as its bar is marked
                 self.mode_handles[-1] = self.scene.add_spline_catmull_rom(
                     "/modes/chosen_halo", pts, color=(255, 255, 255), thickness=width + 6.0, thickness_units="screen"
@@ -500,9 +501,10 @@ class View:
         for i, (label, bar) in enumerate(zip(self.bar_labels, self.bars, strict=True)):
             label.visible = bar.visible = i < m
             if i < m:
-                bar.value = 100.0 * (scores[i] - lo) / (hi - lo) if hi > lo else 100.0
+                bar.value = float(bars[i])
                 label.content = f"{'**★ ' if i == best else ''}mode {i}: {scores[i]:.4g}{'**' if i == best else ''}"
-        lines = [f"step {t}: chosen mode **{best}** (★; bars: score relative to the modes' range)"]
+        span = "bars: shortfall from the best over the modes' range, at least 5% of the best"
+        lines = [f"step {t}: chosen mode **{best}** (★; {span})"]
         lines.append(f"action {np.array2string(ro['action'][t], precision=2)}")
         self.plan_text.content = "  \n".join(lines)
 

@@ -14,6 +14,25 @@ import numpy as np
 import trimesh
 
 _VISIBLE_GROUPS = (0, 1, 2)
+BAR_FLOOR = 0.05  # the bars' span is at least this fraction of the largest |score| (mode_bars)
+
+
+def mode_bars(scores: np.ndarray) -> np.ndarray:
+    """Bar lengths in [0, 100] of the planner's mode scores [M]: the best mode full, each other mode
+    short of full by its shortfall from the best over the span, the modes' range or BAR_FLOOR of the
+    largest |score| where the range is narrower. Equal scores give equal (full) bars, and scores
+    that differ in float noise (the same score in the labels' 4 digits) nearly equal ones, where a
+    span of the range alone would stretch a difference of 1e-6 to full, half and empty bars. A
+    non-finite score (the planner's -inf for a non-finite plan) gets an empty bar."""
+    scores = np.asarray(scores, np.float64)
+    finite = np.isfinite(scores)
+    if not finite.any():
+        return np.zeros(scores.shape)
+    lo, hi = scores[finite].min(), scores[finite].max()
+    span = max(hi - lo, BAR_FLOOR * max(abs(lo), abs(hi)))
+    if span == 0.0:  # all finite scores equal (zero)
+        return np.where(finite, 100.0, 0.0)
+    return np.where(finite, 100.0 * (1.0 - (hi - np.where(finite, scores, hi)) / span), 0.0)
 
 
 @dataclasses.dataclass(frozen=True)
