@@ -17,8 +17,6 @@ import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from viewer.app import Viewer  # noqa: E402
-
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -29,9 +27,18 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
-        print("error: chromium is not installed", file=sys.stderr)
+        print(
+            "error: chromium is not installed; on Debian/Ubuntu: sudo apt-get install chromium (as .ci/run does)",
+            file=sys.stderr,
+        )
         return 2
-    from playwright.sync_api import sync_playwright
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        print("error: playwright is not installed; pip install -e '.[test]' (scripts/setup.sh does)", file=sys.stderr)
+        return 2
+
+    from viewer.app import Viewer  # after the checks: it loads viser and MuJoCo
 
     v = Viewer(args.run_dir, port=0)
     try:

@@ -21,7 +21,9 @@ EXIT_BAD_INPUT = 2
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m elvis_mjx.evaluate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("run_dir", type=pathlib.Path, help="a train.py run folder (config.json, checkpoints/)")
     p.add_argument("--episodes", type=int, default=10, help="episodes, run in parallel (default 10)")
     p.add_argument("--checkpoint", type=int, default=None, help="agent step of the checkpoint (default: newest)")

@@ -75,7 +75,9 @@ def export_policy(trainer, agent_state, meta: dict[str, object], platforms: tupl
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m elvis_mjx.export", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("run_dir", type=pathlib.Path, help="a train.py run folder")
     p.add_argument("out", type=pathlib.Path, help="the policy file to write")
     p.add_argument("--checkpoint", type=int, default=None, help="agent step of the checkpoint (default: newest)")

@@ -107,7 +107,9 @@ def run(policy: Policy, frames: np.ndarray, missing: np.ndarray, first: np.ndarr
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m elvis_mjx.runner", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("policy", type=pathlib.Path)
     p.add_argument("frames", type=pathlib.Path, help=".npz with frames [T, H, W, 3] (+ missing, first) or a folder")
     p.add_argument(
