@@ -1,9 +1,9 @@
 """The agents learn: ELVIS and --agent dreamerv3 on toy_reach from 16x16 pixels beat the random
 policy (brax's `ppo/train_test.py` asserts a reward threshold on its fast env the same way).
 
-The settings are the test's own, small but learning-sized: the tiny preset's networks, one 16 x 16
-update per loop step of 4 envs (replay ratio 64), learning rates of 1e-3 (world model) and 3e-4
-(actor and critics) without warm-up, so that the world model localises the two blobs within ~600
+The settings are the `toy` preset's, small but learning-sized: the tiny preset's networks, one
+16 x 16 update per loop step of 4 envs (replay ratio 64), learning rates of 1e-3 (world model) and
+3e-4 (actor and critics) without warm-up, so that the world model localises the two blobs within ~600
 updates (docs/RESULTS.md, "Learning on the toy task"). The margin over the random policy is set
 from measured seeds (same place); the actor must also still explore at the end. A run is train.py
 in a process of its own, with XLA's optimisations on at their default level (its 900 updates run
@@ -32,13 +32,8 @@ MARGIN = 10.0  # over the random policy's mean, for the mean of 20 eval episodes
 MIN_STD = 0.5  # the actor's std at the end (it starts at ~0.9)
 
 LEARN = [
-    "--preset=tiny",
-    "--task=toy_reach",
-    "--num-envs=4",
-    "--steps=3600",
-    "--env.image-size=16",  # blobs of σ 2.3 px; an update costs ~40% of one at 32x32
-    "--train.train-every=1",
-    "--train.batch-size=16",
+    "--preset=toy",  # the README's first run: tiny's networks on toy_reach, 16x16, one 16 x 16 update per loop step
+    # The learning rates without warm-up over DreamerV3's own (its DEFAULTS come after the preset).
     "--wm.lr=1e-3",
     "--wm.warmup=0",
     "--ac.lr=3e-4",

@@ -166,6 +166,18 @@ def test_bad_input_exits_2(args, message, tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.parametrize("bad", [["--num-envs=0"], ["--task=cheetah_sprint"], ["--modes=3"], ["--resume"]])
+def test_bad_flags_are_refused_before_jax_loads(bad, tmp_path):
+    code = (
+        "import sys, train\n"
+        "try:\n    rc = train.main(sys.argv[1:])\nexcept SystemExit as e:\n    rc = e.code\n"
+        "print(rc, 'jax' in sys.modules, 'mujoco' in sys.modules)"
+    )
+    r = subprocess.run([sys.executable, "-c", code, *bad], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.stdout.split() == ["2", "False", "False"], (r.stdout, r.stderr)
+    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr
+
+
 def test_bad_input_exits_2_from_the_shell_in_one_line(cache_env, tmp_path):
     r = _cli([f"--logdir={tmp_path / 'x'}", "--task=cheetah_sprint"], cache_env, timeout=120)
     assert r.returncode == 2 and "unknown task" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
@@ -265,6 +277,26 @@ def test_two_forced_cpu_devices(cache_env, tmp_path):
     assert "on 2 cpu device(s)" in r.stdout
     rows = read_metrics(tmp_path / "two" / "metrics.jsonl")
     assert rows and rows[-1]["step"] == 100 and "eval/return_mean" in rows[-1]
+
+
+def test_a_stop_leaves_a_due_evaluation_to_the_resume(tmp_path, capsys):
+    """A stop at a chunk whose evaluation is due ends at once (no evaluation compiled or run), and
+    the resume evaluates first: its metrics are the unstopped run's, evaluations included."""
+    every = ["--steps=200", "--eval-every=100"]
+    assert run_train([f"--logdir={tmp_path / 'whole'}", *every]) == 0
+    split = tmp_path / "split"
+    rc, out, _ = _main([f"--logdir={split}", *every, "--time-limit=0.001"], capsys)
+    assert rc == 0 and "stopped (time_limit): 100 agent steps" in out, out
+    assert "the evaluation due at 100 agent steps runs first thing after --resume" in out
+    assert not [r for r in read_metrics(split / "metrics.jsonl") if "eval/return_mean" in r]
+    assert not (split / "curves.png").exists()  # written by evaluations only
+    rc, out, _ = _main([f"--logdir={split}", *every, "--resume"], capsys)
+    assert rc == 0 and "eval at 100 agent steps: return" in out, out
+    whole, resumed = _learning_rows(tmp_path / "whole"), _learning_rows(split)
+    assert sorted(whole) == sorted(resumed) == [100, 200]  # chunks of 4 envs x 25 steps
+    for step, row in whole.items():
+        assert resumed[step] == pytest.approx(row, rel=1e-6, abs=1e-6), step
+    assert "eval/return_mean" in resumed[100] and "eval/return_mean" in resumed[200]
 
 
 def test_sigterm_checkpoints_at_the_chunk_boundary_and_resumes(cache_env, tmp_path, capsys):

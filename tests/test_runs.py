@@ -57,12 +57,37 @@ def test_a_second_writer_is_refused_until_the_first_is_killed(tmp_path, capsys):
     runlock.acquire(run).close()
 
 
+def test_a_resume_while_the_first_run_starts_gets_the_locks_message(tmp_path, capsys):
+    """The lock comes before any file of a run: a resume of a folder whose writer has not written
+    its config.json yet is told about the writer, not about a missing config.json."""
+    run = tmp_path / "run"
+    holder = _holder(run)
+    try:
+        rc, _, err = _main([f"--logdir={run}", "--resume"], capsys)
+        assert rc == 2 and f"pid {holder.pid}" in err and "config.json" not in err, err
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+
+
+def test_no_room_for_the_checkpoints_is_found_at_the_start_and_nothing_is_written(tmp_path, capsys, monkeypatch):
+    import shutil
+
+    real = shutil.disk_usage
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: real(p)._replace(free=1 << 20))
+    rc, _, err = _main([f"--logdir={tmp_path / 'run'}"], capsys)
+    assert rc == 2 and "no room for the run's checkpoints" in err and "MiB are free" in err, err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
+
+
 def test_train_takes_the_lock_for_the_whole_run(tmp_path, capsys, monkeypatch):
     import train
+    from elvis_mjx.training import driver
 
     seen = []
 
-    def spy(cfg, log=print):
+    def spy(cfg, log=print, given=frozenset()):
         # While the run builds, another process cannot take its folder.
         probe = subprocess.run(
             [
@@ -79,7 +104,7 @@ def test_train_takes_the_lock_for_the_whole_run(tmp_path, capsys, monkeypatch):
         seen.append((probe.returncode, probe.stderr))
         raise train.BadInput("stop here")
 
-    monkeypatch.setattr(train, "build_trainer", spy)
+    monkeypatch.setattr(driver, "build_trainer", spy)
     rc, _, err = _main([f"--logdir={tmp_path / 'run'}"], capsys)
     assert rc == 2 and "stop here" in err
     assert seen and seen[0][0] != 0 and "RunLocked" in seen[0][1] and f"pid {os.getpid()}" in seen[0][1]

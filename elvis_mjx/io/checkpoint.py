@@ -98,6 +98,15 @@ def _orbax_quiet():
         logger.setLevel(level)
 
 
+def checkpoint_bytes(carry, include_replay: bool = True) -> int:
+    """About what a checkpoint of `carry` (arrays or their shapes) takes on disk: its arrays, with
+    the replay where it is checkpointed, and room for metadata."""
+    if not include_replay:
+        carry = carry.replace(replay=None)
+    arrays = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(carry))
+    return int(arrays * 1.05 + (16 << 20))
+
+
 class Checkpointer:
     def __init__(self, directory: str | pathlib.Path, keep: int = 3, include_replay: bool = True):
         self.directory = pathlib.Path(directory).absolute()
@@ -120,7 +129,7 @@ class Checkpointer:
         """Writes the checkpoint, or raises CheckpointError in one line (room short, or the write
         failed) with its partial files removed and the newest intact checkpoint named."""
         flat = self._flat(carry)
-        need = sum(v.nbytes for v in flat.values()) * 1.05 + (16 << 20)  # arrays, metadata, slack
+        need = checkpoint_bytes(carry, self.include_replay)
         free = shutil.disk_usage(self.directory).free
         if free < need:
             raise CheckpointError(

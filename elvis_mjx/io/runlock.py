@@ -7,6 +7,7 @@ gets. Readers (evaluate, export, the viewer) never take it.
     lock = acquire(run_dir)   # RunLocked if another process holds it
     ...
     lock.close()              # or let the process end
+    check(run_dir)            # RunLocked if a process holds it now; takes nothing
 """
 
 from __future__ import annotations
@@ -40,3 +41,19 @@ def acquire(run_dir: pathlib.Path):
     fh.write(f"{os.getpid()}\n")
     fh.flush()
     return fh
+
+
+def check(run_dir: pathlib.Path) -> None:
+    """RunLocked if another live process holds RUN_DIR's lock; nothing is made or kept."""
+    path = pathlib.Path(run_dir) / LOCK
+    if not path.exists():
+        return
+    with open(path) as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = fh.read().strip() or "unknown"
+            raise RunLocked(
+                f"{run_dir} is being written by another train.py (pid {holder}); wait for it to end or stop it first"
+            ) from None
+        fcntl.flock(fh, fcntl.LOCK_UN)

@@ -1,0 +1,396 @@
+"""The run itself, around the Trainer's chunks (training.loop): the run folder and its lock, the
+checkpoints, evaluations and log rows between chunks, each on its cadence, and the stop.
+
+    summary = run(cfg, stop=StopRequest())   # train.py's main, after the config is resolved
+
+A stop (SIGTERM, Ctrl-C, --time-limit) ends the chunk in flight and writes the checkpoint; an
+evaluation that falls due then is the first thing --resume does, so a stopped run's metrics are an
+unstopped one's.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import signal
+import sys
+import tempfile
+import time
+
+from elvis_mjx.io import runlock
+
+
+class BadInput(Exception):
+    pass
+
+
+class StopRequest:
+    """Set by SIGTERM/SIGINT: the loop checkpoints at the next chunk boundary and returns."""
+
+    def __init__(self):
+        self.signal = None
+
+    def __call__(self, signum, frame):
+        if self.signal is not None:  # a second signal: stop now, losing at most the running chunk
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum).name
+
+
+def trained_steps(cfg) -> int:
+    """The agent steps a run trains: --steps rounded up to whole chunks."""
+    per_chunk = cfg.chunk_steps * cfg.num_envs
+    return -(-cfg.steps // per_chunk) * per_chunk
+
+
+def build_trainer(cfg, log=print, given: frozenset[str] = frozenset()):
+    """The run's Trainer; bad input (num_envs vs devices, a replay that cannot fit, a missing or bad
+    asset folder) raises BadInput. Logs the startup line, and where the run does other than a
+    setting the user gave (`given`: dotted paths), says so in the flag's words."""
+    import jax
+
+    from elvis_mjx.training.loop import make_trainer
+    from tasks.assets import AssetError
+
+    try:
+        trainer = make_trainer(cfg)
+    except (ValueError, MemoryError, AssetError) as err:
+        raise BadInput(str(err)) from err
+    log(
+        f"task {cfg.task}: "
+        + (f"{cfg.seeds} seeds ({cfg.seed} to {cfg.seed + cfg.seeds - 1}) x " if cfg.seeds > 1 else "")
+        + f"{cfg.num_envs} envs on {len(trainer.mesh.devices)} {jax.devices()[0].platform} device(s); "
+        f"replay {cfg.train.replay_capacity} transitions{' per seed' if cfg.seeds > 1 else ''} = "
+        f"{trainer.replay_bytes / 2**20:.0f} MiB on device{' for all seeds' if cfg.seeds > 1 else ''}; "
+        f"{cfg.updates_per_step:g} updates of {cfg.train.batch_size} x {cfg.train.seq_len} per agent step "
+        f"(replay ratio {cfg.replay_ratio:.0f}); "
+        f"updates {'after each chunk (host)' if trainer.host_updates else 'inside the chunk scan'}"
+    )
+    per_chunk, total = cfg.chunk_steps * cfg.num_envs, trained_steps(cfg)
+    if total != cfg.steps:
+        log(
+            f"--steps {cfg.steps} rounds up to {total} agent steps: a run moves in whole chunks of "
+            f"{cfg.chunk_steps} loop steps x {cfg.num_envs} envs = {per_chunk} agent steps (--chunk-steps)"
+        )
+    seed = cfg.train.seed_steps
+    if "train.seed_steps" in given and cfg.pretrain_update_count and seed % per_chunk:
+        log(
+            f"--train.seed-steps {seed} becomes {-(-seed // per_chunk) * per_chunk} agent steps of random acting: "
+            f"the seed pretraining runs between chunks of {per_chunk} agent steps (--chunk-steps)"
+        )
+    return trainer
+
+
+def dry_run(cfg, log=print) -> None:
+    """Every check of a start that needs no training (config, task, devices, memory, the checkpoint
+    a resume would start from), then what the run would do. Writes nothing."""
+    from elvis_mjx.io.checkpoint import CheckpointError, newest_verified, saved_steps
+
+    build_trainer(cfg, log)
+    logdir = pathlib.Path(cfg.logdir)
+    writable_parent(logdir)
+    if cfg.resume:
+        folder = (logdir / "checkpoints").absolute()
+        steps = saved_steps(folder)
+        if not steps:
+            raise CheckpointError(f"no checkpoint in {folder}")
+        found, failed = newest_verified(folder, steps)
+        for step, problem in failed:
+            log(f"would move checkpoint {folder}/{step} aside: {problem}")
+        if found is None:
+            raise CheckpointError(f"no checkpoint in {folder} passes verification")
+        log(f"would resume {logdir} from its checkpoint at {found} agent steps and train to {cfg.steps}")
+    else:
+        log(f"would train {trained_steps(cfg)} agent steps into {logdir}")
+    log("dry run: nothing trained or written")
+
+
+def run(cfg, log=print, stop: StopRequest | None = None, given: frozenset[str] = frozenset()) -> dict:
+    """Trains per `cfg`; returns a summary dict. Raises CheckpointError on a bad checkpoint, and
+    BadInput, with nothing written, where the run cannot start (its folder, its devices, no room on
+    disk for its checkpoints).
+
+    Stops early, with a checkpoint, after `cfg.time_limit` seconds or once `stop.signal` is set: the
+    chunk in flight ends, an evaluation that falls due then waits for --resume.
+    """
+    from elvis_mjx.io.checkpoint import Checkpointer
+
+    logdir = pathlib.Path(cfg.logdir)
+    created = not logdir.exists()
+    lock = take_logdir(logdir)
+    try:
+        trainer = build_trainer(cfg, log, given)
+        check_room(cfg, trainer, logdir)
+    except BadInput:
+        lock.close()
+        if created:  # leave no trace of a run that never started
+            (logdir / runlock.LOCK).unlink(missing_ok=True)
+            logdir.rmdir()
+        raise
+    ckpt = Checkpointer(logdir / "checkpoints", cfg.keep_checkpoints, cfg.checkpoint_replay)
+    ckpt.remove_partial()  # a write cut short by an earlier kill: this process holds the folder now
+    try:
+        return _train(cfg, trainer, ckpt, log, stop)
+    finally:
+        ckpt.close()  # also on a failed restore: orbax's threads end here, not in interpreter teardown
+        lock.close()
+
+
+def check_room(cfg, trainer, logdir: pathlib.Path) -> None:
+    """BadInput unless the disk under logdir holds the checkpoints the run keeps (each the size of
+    the agent state, with the replay where checkpointed), counted from the carry's shapes."""
+    import shutil
+
+    import jax
+
+    from elvis_mjx.io.checkpoint import checkpoint_bytes
+
+    like = jax.eval_shape(trainer.init, trainer.seed_keys(cfg.seed))
+    need = checkpoint_bytes(like, cfg.checkpoint_replay) * (cfg.keep_checkpoints + 1)
+    free = shutil.disk_usage(logdir).free
+    if free < need:
+        raise BadInput(
+            f"no room for the run's checkpoints in {logdir}: {cfg.keep_checkpoints} (and one being written) need "
+            f"~{need / 2**20:.0f} MiB, {free / 2**20:.0f} MiB are free (--keep-checkpoints, --checkpoint-replay false)"
+        )
+
+
+def writable_parent(logdir: pathlib.Path) -> None:
+    """BadInput unless logdir is, or can be made as, a folder this process may write in."""
+    path = logdir.absolute()
+    while not path.exists():
+        path = path.parent
+    if not path.is_dir():
+        raise BadInput(f"cannot use --logdir {logdir}: {path} is not a folder")
+    try:  # a real write (os.access says yes to root even where nothing can be made, as in /proc)
+        tempfile.TemporaryDirectory(dir=path).cleanup()
+    except OSError as err:
+        raise BadInput(f"cannot use --logdir {logdir}: nothing can be made in {path} ({err.strerror or err})") from None
+
+
+def take_logdir(logdir: pathlib.Path):
+    """Makes the run folder and takes its one-writer lock (elvis_mjx.io.runlock); BadInput if the folder
+    cannot be made or written, or another train.py holds it."""
+    writable_parent(logdir)
+    try:
+        logdir.mkdir(parents=True, exist_ok=True)
+        return runlock.acquire(logdir)
+    except runlock.RunLocked as err:
+        raise BadInput(str(err)) from None
+    except OSError as err:
+        raise BadInput(f"cannot use --logdir {logdir}: {err.strerror or err}") from None
+
+
+def restore(cfg, trainer, ckpt, log):
+    """(carry, the last eval's mean return or nan, the step of the last eval or -1, TensorBoard's
+    purge step or None): a fresh carry, or with --resume the latest checkpoint's, with
+    metrics.jsonl cut back to its step."""
+    import jax
+
+    from elvis_mjx.io import outputs
+
+    carry = trainer.shard(jax.jit(trainer.init)(trainer.seed_keys(cfg.seed)))
+    if not cfg.resume:
+        return carry, float("nan"), -1, None
+    step, carry = ckpt.restore(carry)
+    log(f"resumed from checkpoint at {step} agent steps")
+    # Rows past the checkpoint describe training that is about to be redone: cut them, so the
+    # files hold each step once (TensorBoard drops them from its older event files by purge_step).
+    rows, dropped = outputs.cut_metrics(pathlib.Path(cfg.logdir) / "metrics.jsonl", step)
+    if dropped:
+        log(f"metrics.jsonl cut back to step {step} ({dropped} rows after the checkpoint removed)")
+    evals = [r for r in rows if "eval/return_mean" in r]
+    last, at = (evals[-1]["eval/return_mean"], evals[-1]["step"]) if evals else (float("nan"), -1)
+    return carry, last, at, step + 1
+
+
+class Evaluations:
+    """A run's evaluations: every seed's episodes, their returns logged beside the random policy's
+    (measured once, at this process's first evaluation), the curves, the first seed's video and
+    every seed's rollout file. `last` is the last mean return over seeds (nan before the first)."""
+
+    def __init__(self, cfg, trainer, logger, last: float, say=print):
+        import jax
+
+        self.cfg, self.trainer, self.logger, self.last, self.say = cfg, trainer, logger, last, say
+        self.logdir = pathlib.Path(cfg.logdir)
+        self.evaluate = jax.jit(trainer.evaluate)
+        self.random_return: float | None = None
+
+    def __call__(self, carry, step: int):
+        """Evaluates at agent step `step`; returns the carry after the agent's note_eval."""
+        import jax
+        import numpy as np
+
+        cfg, trainer, t = self.cfg, self.trainer, time.time()
+        if self.random_return is None:
+            rand = jax.jit(trainer.random_return)(jax.random.PRNGKey(cfg.seed + 2))
+            self.random_return = float(np.mean(np.asarray(rand)))
+        keys = trainer.per_seed(lambda k: jax.random.fold_in(k, step))(trainer.seed_keys(cfg.seed + 1))
+        returns, recs, extra = self.evaluate(carry, keys)
+        returns = np.asarray(returns).reshape(cfg.seeds, -1)  # [seeds, episodes]
+        recs = jax.tree.map(lambda x: np.asarray(x) if cfg.seeds > 1 else np.asarray(x)[None], recs)  # [seeds, ...]
+        per_seed = returns.mean(1)
+        self.last = float(per_seed.mean())
+        carry = trainer.note_eval(carry, per_seed if cfg.seeds > 1 else self.last)
+        stat = lambda v: v.tolist() if cfg.seeds > 1 else float(v[0])  # noqa: E731 - one value per seed
+        self.logger.log(
+            step,
+            {
+                "eval/return_mean": stat(per_seed),
+                "eval/return_std": stat(returns.std(1)),
+                "eval/return_min": stat(returns.min(1)),
+                "eval/return_max": stat(returns.max(1)),
+                "eval/random_return": self.random_return,
+                "perf/eval_seconds": time.time() - t,
+                **{f"eval/{k}": stat(np.asarray(v).reshape(cfg.seeds, -1).mean(1)) for k, v in extra.items()},
+            },
+        )
+        self.write(step, recs, returns)
+        spread = f" (seeds {', '.join(f'{r:.1f}' for r in per_seed)})" if cfg.seeds > 1 else f" ± {returns.std():.1f}"
+        self.say(f"eval at {step} agent steps: return {self.last:.1f}{spread}, random policy {self.random_return:.1f}")
+        return carry
+
+    def write(self, step: int, recs, returns) -> None:
+        """curves.png, the first seed's video, and rollouts/ (a lone run) or rollouts/seed_I/."""
+        import jax
+
+        from elvis_mjx.io import outputs, rollout
+
+        cfg, logdir = self.cfg, self.logdir
+        outputs.plot_curves(logdir, f"{cfg.task} ({cfg.agent})")
+        if cfg.video:
+            (logdir / "videos").mkdir(exist_ok=True)
+            recon = None if recs.recon is None else recs.recon[0]
+            outputs.write_video(logdir / "videos" / f"eval_{step:09d}.mp4", recs.obs[0], recon)
+        if cfg.rollouts:
+            for i in range(cfg.seeds):
+                folder = rollout.folder(logdir, i, cfg.seeds)
+                folder.mkdir(parents=True, exist_ok=True)
+                rec = jax.tree.map(lambda x: x[i], recs)  # noqa: B023 - used at once
+                rollout.write(folder / f"eval_{step:09d}.npz", cfg.task, step, rec, returns[i])
+
+
+def progress_bar(cfg, env_steps: int):
+    """tqdm's bar from `env_steps` to the steps the run trains, or None without --progress."""
+    if not cfg.progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=trained_steps(cfg), initial=env_steps, unit="step", dynamic_ncols=True, file=sys.stdout)
+
+
+def show(bar, steps: int, summary: dict, last_eval: float) -> None:
+    if bar is not None:
+        import numpy as np
+
+        bar.update(steps)
+        bar.set_postfix(
+            sps=f"{summary['perf/sps']:.0f}",
+            eval=f"{last_eval:.1f}",
+            wm=f"{np.mean(summary.get('loss/world_model', 0)):.1f}",
+            refresh=False,
+        )
+
+
+def outcome(cfg, carry, last_eval, random_return, t0: float, compile_s: float | None, stopped: str | None) -> dict:
+    """run()'s summary of the run."""
+    import numpy as np
+
+    return {
+        "logdir": str(cfg.logdir),
+        "agent_steps": int(carry.env_steps),
+        "last_eval_return": None if np.isnan(last_eval) else last_eval,  # JSON has no NaN
+        "random_return": random_return,  # the random policy's, measured at this process's first evaluation
+        "wall_seconds": time.time() - t0,
+        "first_chunk_seconds": compile_s,
+        "updates": int(np.ravel(carry.agent.updates)[0]),  # per seed
+        "updates_skipped": int(np.sum(carry.agent.skipped)),  # all seeds together
+        "stopped": stopped,
+    }
+
+
+def _train(cfg, trainer, ckpt, log, stop) -> dict:
+    import numpy as np
+
+    from elvis_mjx.io import outputs
+
+    logdir, t0 = pathlib.Path(cfg.logdir), time.time()
+    carry, last_eval, last_eval_step, purge = restore(cfg, trainer, ckpt, log)
+    env_steps = int(carry.env_steps)
+    if cfg.resume and env_steps >= cfg.steps:
+        log(f"the run in {logdir} is finished ({env_steps} of --steps {cfg.steps}); a larger --steps goes on")
+        return outcome(cfg, carry, last_eval, None, t0, None, None)
+    (logdir / "config.json").write_text(cfg.replace(resume=False).to_json())  # what the run is
+    logger = outputs.MetricsLogger(logdir, cfg.tensorboard, purge_step=purge, first_seed=cfg.seed)
+    bar = progress_bar(cfg, env_steps)
+    evals = Evaluations(cfg, trainer, logger, last_eval, say=bar.write if bar is not None else log)
+    if cfg.eval_every and env_steps // cfg.eval_every > max(last_eval_step, 0) // cfg.eval_every:
+        carry = evals(carry, env_steps)  # the evaluation a stop left for the resume
+    carry, compile_s, stopped = chunks(cfg, trainer, carry, ckpt, logger, bar, evals, stop, log, t0)
+    env_steps = int(carry.env_steps)
+    if not stopped and (not cfg.eval_every or not (logdir / "metrics.jsonl").exists() or np.isnan(evals.last)):
+        carry = evals(carry, env_steps)
+    if ckpt.latest_step() != env_steps:
+        ckpt.save(env_steps, carry)
+    if bar is not None:
+        bar.close()
+    logger.close()
+    return outcome(cfg, carry, evals.last, evals.random_return, t0, compile_s, stopped)
+
+
+def chunks(cfg, trainer, carry, ckpt, logger, bar, evals, stop, log, t0):
+    """Chunk after chunk to the run's end or a stop, each followed by its log row and the evaluation
+    and checkpoint that fall due; (carry, the first chunk's seconds, why it stopped or None)."""
+    from elvis_mjx.training.cadence import Deadline, Every
+
+    env_steps = int(carry.env_steps)
+    eval_due, ckpt_due = Every.after(cfg.eval_every, env_steps), Every.after(cfg.checkpoint_every, env_steps)
+    time_up, steps_per_chunk = Deadline(cfg.time_limit, t0), cfg.chunk_steps * cfg.num_envs
+    stopped, times = None, []
+    while env_steps < cfg.steps and not stopped:
+        t = time.time()
+        carry, summary = trainer.run_chunk(carry)
+        times.append(time.time() - t)
+        env_steps = int(carry.env_steps)
+        summary.update(
+            {
+                "perf/sps": steps_per_chunk / times[-1],
+                "perf/chunk_seconds": times[-1],
+                "train/replay_ratio": cfg.replay_ratio,
+            }
+        )
+        logger.log(env_steps, summary)
+        show(bar, steps_per_chunk, summary, evals.last)
+        if len(times) == 2 and env_steps < cfg.steps:
+            log(rate_line(cfg, env_steps, times))
+        if env_steps < cfg.steps:
+            stopped = stop.signal if stop is not None and stop.signal else ("time_limit" if time_up.due() else None)
+        if eval_due.due(env_steps):
+            if stopped:
+                log(f"the evaluation due at {env_steps} agent steps runs first thing after --resume")
+            else:
+                carry = evals(carry, env_steps)
+        if ckpt_due.due(env_steps) or env_steps >= cfg.steps:
+            ckpt.save(env_steps, carry)
+        if stopped:
+            log(f"stopping at {env_steps} agent steps ({stopped}); go on with --resume --logdir {cfg.logdir}")
+    return carry, (times[0] if times and not cfg.resume else None), stopped
+
+
+def rate_line(cfg, env_steps: int, times: list[float]) -> str:
+    """What the rest of the run takes at the rate of its last chunk (the first one compiles)."""
+    rate = cfg.chunk_steps * cfg.num_envs / times[-1]
+    left = (trained_steps(cfg) - env_steps) / rate
+    return (
+        f"{rate:.1f} agent steps/s (the first chunk took {times[0]:.0f} s, compiling): the other "
+        f"{trained_steps(cfg) - env_steps} agent steps take ~{_duration(left)}, evaluations aside"
+    )
+
+
+def _duration(seconds: float) -> str:
+    return (
+        f"{seconds:.0f} s"
+        if seconds < 120
+        else f"{seconds / 60:.0f} min"
+        if seconds < 7200
+        else f"{seconds / 3600:.1f} h"
+    )
