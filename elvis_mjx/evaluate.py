@@ -17,6 +17,8 @@ import json
 import pathlib
 import sys
 
+from elvis_mjx.io import xla_cache
+
 EXIT_BAD_INPUT = 2
 
 
@@ -33,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--video", action="store_true", help="also write env 0's episode as an mp4")
     p.add_argument("--out", type=pathlib.Path, default=None, help="output folder (default RUN_DIR/evaluate-STEP)")
+    xla_cache.add_flags(p)
     return p
 
 
@@ -103,12 +106,13 @@ def evaluate_run(
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    xla_cache.setup(args)  # the programs train.py compiled, from its cache
     import jax
     import numpy as np
 
     from elvis_mjx.io import outputs, rollout
 
-    args = build_parser().parse_args(argv)
     try:
         key = jax.random.PRNGKey(args.seed)
         cfg, step, returns, recs, extra = evaluate_run(

@@ -26,6 +26,8 @@ import pathlib
 import sys
 import zipfile
 
+from elvis_mjx.io import xla_cache
+
 EXIT_BAD_INPUT = 2
 FORMAT = "elvis-policy-2"  # 1: step returned a recon array (zeros without a decoder), not images
 
@@ -85,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--seed-index", type=int, default=0, help="which run of a multi-seed run (--seeds N): 0 to N-1 (default 0)"
     )
     p.add_argument("--platforms", nargs="*", default=["cpu"], help="platforms to serialise for besides this one")
+    xla_cache.add_flags(p)
     return p
 
 
@@ -92,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     from elvis_mjx.evaluate import BadInput, load_run
 
     args = build_parser().parse_args(argv)
+    xla_cache.setup(args)  # the programs train.py compiled, from its cache
     try:
         cfg, trainer, step, carry = load_run(args.run_dir, 1, args.checkpoint, args.seed_index)
     except BadInput as err:

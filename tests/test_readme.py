@@ -32,7 +32,8 @@ def test_the_readme_commands_run_in_sequence_from_a_fresh_folder(full_run, tmp_p
     import train
 
     commands = readme_train_commands()
-    assert [] in commands and ["--task", "cheetah_run", "--num-envs", "16"] in commands  # the quick start and main job
+    assert commands[0] == ["--preset", "toy"]  # the first run, on a CPU
+    assert ["--task", "cheetah_run", "--num-envs", "16"] in commands  # the main job
     assert len(commands) >= 6
     monkeypatch.chdir(tmp_path)
     shutil.copytree(full_run, tmp_path / "runs" / "RUN")  # the run the resume command names

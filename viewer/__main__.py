@@ -6,6 +6,8 @@ import argparse
 import sys
 import time
 
+from elvis_mjx.io import xla_cache
+
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(
@@ -18,7 +20,9 @@ def main(argv=None) -> int:
     p.add_argument(
         "--seed-index", type=int, default=0, help="which run of a multi-seed run (--seeds N): 0 to N-1 (default 0)"
     )
+    xla_cache.add_flags(p)
     a = p.parse_args(argv)
+    xla_cache.setup(a)
     if not 0 <= a.port < 65536:
         print(f"error: port must be in [0, 65535], got {a.port}", file=sys.stderr)
         return 2
