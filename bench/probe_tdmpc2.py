@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from bench.common import restore_run  # noqa: E402
 from elvis_mjx import replay as buffer  # noqa: E402
-from elvis_mjx.agents import tdmpc2 as td  # noqa: E402
+from elvis_mjx.agents import tdmpc2_learner as td  # noqa: E402
 from elvis_mjx.config import Config  # noqa: E402
 from elvis_mjx.model.networks import TwoHot  # noqa: E402
 

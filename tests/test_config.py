@@ -28,9 +28,11 @@ def test_every_setting_has_help_and_a_unique_flag():
 @pytest.mark.parametrize("name", sorted(presets.PRESETS) + sorted(agents.REGISTRY))
 def test_a_preset_lists_only_real_settings_that_differ_from_the_defaults(name):
     block = presets.PRESETS[name] if name in presets.PRESETS else agents.defaults(name)
-    base = conf.Config()
     assert set(block) <= set(conf.paths()), set(block) - set(conf.paths())
-    assert {p: v for p, v in block.items() if base.get(p) == v} == {}
+    # toy is tiny and its own changes: those differ from tiny's values, the rest from the defaults.
+    own = {p: v for p, v in block.items() if name != "toy" or presets.TINY.get(p, ...) != v}
+    base = conf.Config().set(presets.TINY if name == "toy" else {})
+    assert {p: v for p, v in own.items() if base.get(p) == v} == {}
 
 
 def test_presets_stack_left_to_right_and_flags_win():

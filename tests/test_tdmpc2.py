@@ -16,7 +16,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from elvis_mjx.agents import tdmpc2 as td  # noqa: E402
+from elvis_mjx.agents import tdmpc2_learner as td  # noqa: E402
 from tests.conftest import run_train  # noqa: E402
 
 SMALL = td.TDMPC2Config(action_size=2, channels=4, hidden=32, num_q=3, num_bins=21, shift_pad=0, discount=0.99)

@@ -5,7 +5,7 @@ so that a command line is read and checked before JAX loads. Each part's module 
     wm       WorldModelConfig   world model and its optimiser (elvis_mjx.model.rssm)
     ac       ActorCriticConfig  imagination, λ-return, actor, critics (elvis_mjx.model.actor_critic)
     planner  PlannerConfig      GMM-MPPI (elvis_mjx.model.planner)
-    tdmpc2   TDMPC2Config       the TD-MPC2 baseline (elvis_mjx.agents.tdmpc2)
+    tdmpc2   TDMPC2Config       the TD-MPC2 baseline (elvis_mjx.agents.tdmpc2_learner)
 
 The `env` section is tasks.config.EnvConfig.
 """
