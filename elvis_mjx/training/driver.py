@@ -345,7 +345,7 @@ def chunks(cfg, trainer, carry, ckpt, logger, bar, evals, stop, log, t0):
     env_steps = int(carry.env_steps)
     eval_due, ckpt_due = Every.after(cfg.eval_every, env_steps), Every.after(cfg.checkpoint_every, env_steps)
     time_up, steps_per_chunk = Deadline(cfg.time_limit, t0), cfg.chunk_steps * cfg.num_envs
-    stopped, times = None, []
+    stopped, times, trained = None, [], []
     while env_steps < cfg.steps and not stopped:
         t = time.time()
         carry, summary = trainer.run_chunk(carry)
@@ -360,7 +360,8 @@ def chunks(cfg, trainer, carry, ckpt, logger, bar, evals, stop, log, t0):
         )
         logger.log(env_steps, summary)
         show(bar, steps_per_chunk, summary, evals.last)
-        if len(times) == 2 and env_steps < cfg.steps:
+        trained.append(bool(summary.get("train/update_phases", 0)))
+        if sum(trained) == 2 and trained[-1] and env_steps < cfg.steps:  # the first trained chunk compiles
             log(rate_line(cfg, env_steps, times))
         if env_steps < cfg.steps:
             stopped = stop.signal if stop is not None and stop.signal else ("time_limit" if time_up.due() else None)
@@ -377,12 +378,13 @@ def chunks(cfg, trainer, carry, ckpt, logger, bar, evals, stop, log, t0):
 
 
 def rate_line(cfg, env_steps: int, times: list[float]) -> str:
-    """What the rest of the run takes at the rate of its last chunk (the first one compiles)."""
+    """What the rest of the run takes at the rate of its last chunk (a chunk that learns, after the
+    one that compiled the updates)."""
     rate = cfg.chunk_steps * cfg.num_envs / times[-1]
     left = (trained_steps(cfg) - env_steps) / rate
     return (
-        f"{rate:.1f} agent steps/s (the first chunk took {times[0]:.0f} s, compiling): the other "
-        f"{trained_steps(cfg) - env_steps} agent steps take ~{_duration(left)}, evaluations aside"
+        f"{rate:.1f} agent steps/s while learning: the other {trained_steps(cfg) - env_steps} agent steps "
+        f"take ~{_duration(left)}, evaluations aside ({sum(times):.0f} s so far)"
     )
 
 
