@@ -186,13 +186,14 @@ def test_unknown_planner_variant_is_a_clear_error(field):
         PlannerConfig(**{field: "nope"})
 
 
-def test_policy_scores_once_per_call_equal_scoring_them_every_iteration():
+def test_policy_scores_once_per_call_equal_scoring_them_every_iteration(monkeypatch):
     """The actor's candidates are scored once per call (they do not change across iterations): the
     plan, every mode's mean and std agree with the plain per-iteration scoring, and the score's
     matmul work (counted with loop trip counts) shrinks by exactly the skipped sequences."""
-    import dataclasses
+    import functools
 
     from bench.flops import matmul_flops
+    from elvis_mjx.model import planner
 
     cfg = PlannerConfig(
         horizon=6, modes=3, samples=16, iterations=4, elites=4, policy_samples_min=2, policy_samples_max=12
@@ -206,15 +207,18 @@ def test_policy_scores_once_per_call_equal_scoring_them_every_iteration():
 
     state = PlannerState.create(cfg, 1)
     prior = jnp.zeros((6, 1))
-    slow_cfg = dataclasses.replace(cfg, reuse_policy_scores=False)
-    run = lambda c: plan(score, state, prior, jax.random.PRNGKey(0), c, policy_samples=pol)
-    fast, slow = run(cfg), run(slow_cfg)
+
+    def run():  # a new function each time: its traces are its own
+        return plan(score, state, prior, jax.random.PRNGKey(0), cfg, policy_samples=pol)
+
+    fast, fast_flops = run(), matmul_flops(lambda: run()).flops
+    monkeypatch.setattr(planner, "make_iteration", functools.partial(planner.make_iteration, reuse_scores=False))
+    slow, slow_flops = run(), matmul_flops(lambda: run()).flops
     for f in ("action", "mean", "std", "mode_scores", "top_scores"):
         np.testing.assert_allclose(np.asarray(getattr(fast, f)), np.asarray(getattr(slow, f)), atol=1e-6, err_msg=f)
     n_pol = 2 + 7 + 12  # round(linspace(2, 12, 3)) actor candidates in all
     per_seq = 2 * 6  # one [6] @ [6, 1] product per scored sequence
-    saved = matmul_flops(lambda: run(slow_cfg)).flops - matmul_flops(lambda: run(cfg)).flops
-    assert saved == per_seq * (4 - 1) * n_pol  # the candidates' scoring in iterations 2..4
+    assert slow_flops - fast_flops == per_seq * (4 - 1) * n_pol  # the candidates' scoring in iterations 2..4
 
 
 def test_planner_with_toy_reachs_true_dynamics_as_score_reaches_the_target():

@@ -226,7 +226,6 @@ class PlannerConfig:
     """roll candidates out on sampled latents (the reference code's) instead of the latents' mode, with
     which every candidate of a call sees the same imagined dynamics; one key per call either way"""
     top_k: int = 8  # best samples kept per step for the viewer
-    reuse_policy_scores: bool = True  # score the actor's candidates once per call, not per iteration
     uncertainty_bonus: float = 0.01
     """while training, the planner's score adds this x sum_t bonus_depth^t of the normalised gate signal
     (optimism where the critics disagree; the reference's unc_beta; 0 = off)"""

@@ -113,14 +113,17 @@ def initial_means(state: PlannerState, prior_actions: jax.Array, key: jax.Array,
     return alpha * prior_actions[None] + (1 - alpha) * base
 
 
-def make_iteration(score_fn: Callable, cfg: PlannerConfig, a_dim: int, policy_samples: jax.Array | None) -> Callable:
+def make_iteration(
+    score_fn: Callable, cfg: PlannerConfig, a_dim: int, policy_samples: jax.Array | None, reuse_scores: bool = True
+) -> Callable:
     """iteration(Iterate, key) -> (Iterate, None): sample K sequences per mode around its mean (the
-    actor's candidates where `_policy_mask` says), score them, refit each mode on its elites."""
+    actor's candidates where `_policy_mask` says), score them, refit each mode on its elites.
+    reuse_scores=False scores the actor's candidates in every iteration (the test's reference)."""
     m, k, h = cfg.modes, cfg.samples, cfg.horizon
     pmask = _policy_mask(cfg)
     # The actor's candidates are the same sequences in every iteration, and the score function is
     # deterministic: score them once, and each iteration only the Gaussian samples (static indices).
-    reuse = policy_samples is not None and cfg.reuse_policy_scores and pmask.any()
+    reuse = policy_samples is not None and reuse_scores and pmask.any()
     if reuse:
         assert policy_samples is not None
         pol_idx, rand_idx = np.flatnonzero(pmask), np.flatnonzero(~pmask)

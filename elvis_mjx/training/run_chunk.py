@@ -3,9 +3,8 @@ and, with host updates, the update phases that fell due in it after it (docs/DES
 
 The seed pretraining runs between chunks, as a program of its own: the seed phase lasts to the end
 of the chunk in which `seed_steps` is reached, and the next chunk starts with the pretraining. Inside
-the chunk's scan it was a whole world-model update in a `lax.cond`, compiled into every chunk program
-and run once (the tiny chunk's trace, lowering and compile took 11.1 s with it and 5.0 s without, at
-the test suite's XLA settings on a 2-core CPU; docs/BENCHMARKS.md).
+the chunk's scan it would be a whole world-model update in a `lax.cond`, compiled into every chunk
+program and run once (docs/BENCHMARKS.md, "Compile time").
 """
 
 from __future__ import annotations

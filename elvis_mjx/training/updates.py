@@ -43,12 +43,11 @@ def _zeros(names) -> dict[str, jax.Array]:
 
 def make_updates(cfg: TrainConfig, agent: Agent, replay_like: buffer.Replay, mesh: Mesh) -> Updates:
     """`replay_like`: the run's replay or its shapes (`jax.eval_shape`), to name the metrics; `mesh`:
-    the run's (a probe off the mesh would trace the update a second time: ~1.5 s of a warm tiny
-    run's 30 on a 2-core CPU)."""
+    the run's (a probe off the mesh would trace the update a second time)."""
 
     # One update is its own jitted function (fn static): the names probe below, the in-scan phase
-    # and the host update all call it with the same shapes, so it is traced once, not three times
-    # (~5 s per trainer on a 2-core CPU for the tiny preset). XLA inlines it where it is called.
+    # and the host update all call it with the same shapes, so it is traced once, not three times.
+    # XLA inlines it where it is called.
     @functools.partial(jax.jit, static_argnums=3)
     def update_once(agent_state, replay, key, fn):
         """With stored latents, the update's posteriors go back into the rows it replayed."""
