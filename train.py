@@ -223,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.dry_run:
         try:
-            dry_run(cfg)
+            dry_run(cfg, given=frozenset(settings_given(args)))
         except (BadInput, CheckpointError) as err:
             print(f"error: {err}", file=sys.stderr)
             return EXIT_BAD_INPUT

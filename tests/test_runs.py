@@ -189,7 +189,16 @@ def test_steps_that_are_not_whole_chunks_are_said_at_the_start(tmp_path, capsys)
     assert rc == 0 and "--steps 150 rounds up to 200 agent steps" in out and "(--chunk-steps)" in out, out
     assert "would train 200 agent steps" in out
     # TINY's 50 seed steps end inside the first chunk; its seed pretraining runs after that chunk.
-    assert "the seed phase lasts 100 agent steps, not --train.seed-steps 50" in out
+    assert "--train.seed-steps 50 becomes 100 agent steps of random acting" in out
+    # ... said only where the user gave the flag: the tiny preset's own 200 seed steps in chunks of
+    # 30 x 4 envs also last 240, and a run that did not ask for 200 is not told so.
+    import train
+
+    capsys.readouterr()
+    args = ["--preset=tiny", "--task=toy_reach", "--chunk-steps=30", f"--logdir={tmp_path / 'p'}", "--dry-run"]
+    assert train.main(args) == 0
+    out = capsys.readouterr().out
+    assert "would train" in out and "seed" not in out, out
     rc, out, _ = _main([f"--logdir={tmp_path / 'run'}", "--steps=200", "--dry-run"], capsys)
     assert rc == 0 and "rounds up" not in out
 

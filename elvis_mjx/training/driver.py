@@ -79,12 +79,12 @@ def build_trainer(cfg, log=print, given: frozenset[str] = frozenset()):
     return trainer
 
 
-def dry_run(cfg, log=print) -> None:
+def dry_run(cfg, log=print, given: frozenset[str] = frozenset()) -> None:
     """Every check of a start that needs no training (config, task, devices, memory, the checkpoint
     a resume would start from), then what the run would do. Writes nothing."""
     from elvis_mjx.io.checkpoint import CheckpointError, newest_verified, saved_steps
 
-    build_trainer(cfg, log)
+    build_trainer(cfg, log, given)
     logdir = pathlib.Path(cfg.logdir)
     writable_parent(logdir)
     if cfg.resume:
