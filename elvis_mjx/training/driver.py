@@ -361,8 +361,8 @@ def chunks(cfg, trainer, carry, ckpt, logger, bar, evals, stop, log, t0):
         logger.log(env_steps, summary)
         show(bar, steps_per_chunk, summary, evals.last)
         trained.append(bool(summary.get("train/update_phases", 0)))
-        if sum(trained) == 2 and trained[-1] and env_steps < cfg.steps:  # the first trained chunk compiles
-            log(rate_line(cfg, env_steps, times))
+        if sum(trained) in (1, 2) and trained[-1] and env_steps < cfg.steps:
+            log(rate_line(cfg, env_steps, times, compiled=sum(trained) == 1))
         if env_steps < cfg.steps:
             stopped = stop.signal if stop is not None and stop.signal else ("time_limit" if time_up.due() else None)
         if eval_due.due(env_steps):
@@ -377,14 +377,15 @@ def chunks(cfg, trainer, carry, ckpt, logger, bar, evals, stop, log, t0):
     return carry, (times[0] if times and not cfg.resume else None), stopped
 
 
-def rate_line(cfg, env_steps: int, times: list[float]) -> str:
-    """What the rest of the run takes at the rate of its last chunk (a chunk that learns, after the
-    one that compiled the updates)."""
+def rate_line(cfg, env_steps: int, times: list[float], compiled: bool) -> str:
+    """What the rest of the run takes at the rate of its last chunk, a chunk that learned: at most
+    that after the first (it also compiled the updates), about that after the second."""
     rate = cfg.chunk_steps * cfg.num_envs / times[-1]
-    left = (trained_steps(cfg) - env_steps) / rate
+    left, bound = (trained_steps(cfg) - env_steps) / rate, "at most " if compiled else "~"
     return (
-        f"{rate:.1f} agent steps/s while learning: the other {trained_steps(cfg) - env_steps} agent steps "
-        f"take ~{_duration(left)}, evaluations aside ({sum(times):.0f} s so far)"
+        f"{rate:.1f} agent steps/s while learning{' (and compiling)' if compiled else ''}: the other "
+        f"{trained_steps(cfg) - env_steps} agent steps take {bound}{_duration(left)}, evaluations aside "
+        f"({sum(times):.0f} s so far)"
     )
 
 
