@@ -74,6 +74,19 @@ def test_config_json_round_trips_and_an_older_flat_file_is_refused(tmp_path):
         conf.Config.of_run(tmp_path)
 
 
+def test_a_run_that_names_a_retired_setting_reads_at_its_value_and_not_at_another():
+    """results/'s older runs name planner.reuse_policy_scores (always true now)."""
+    cfg = presets.make_config("tiny", task="toy_reach")
+    tree = json.loads(cfg.to_json())
+    tree["planner"]["reuse_policy_scores"] = True
+    assert conf.Config.from_json(json.dumps(tree)) == cfg
+    tree["planner"]["reuse_policy_scores"] = False
+    with pytest.raises(ValueError, match="planner.reuse_policy_scores is retired"):
+        conf.Config.from_json(json.dumps(tree))
+    for run in pathlib.Path(__file__).resolve().parents[1].glob("results/*/*/"):
+        conf.Config.of_run(run)  # every committed run still reads
+
+
 def test_help_text_comes_from_the_field_docstring_or_comment():
     docs = conf.field_docs(conf.PlannerConfig)
     assert docs["modes"] == "GMM modes M (1 = plain MPPI, the no-GMM ablation)"  # its trailing comment

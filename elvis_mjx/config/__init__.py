@@ -139,7 +139,12 @@ class Config:
 
     @classmethod
     def from_json(cls, text: str) -> Config:
+        """The config a config.json holds; a retired setting at the value this version always has is
+        dropped, at another value it is an error (the run needs the version that had it)."""
         flat = dict(_flatten(json.loads(text)))
+        for path, value in RETIRED.items():
+            if path in flat and flat.pop(path) != value:
+                raise ValueError(f"{path} is retired (this version always runs it as {value!r})")
         unknown = sorted(set(flat) - set(paths()))
         if unknown:
             raise ValueError(f"unknown settings {', '.join(unknown[:5])} (written by another version?)")
@@ -269,6 +274,10 @@ def _hint(name: str) -> str:
     found = near(name)
     return f" (did you mean {' or '.join(found)}?)" if found else ""
 
+
+# Settings that are gone, with the value that the code now always has (older runs' config.json
+# still name them).
+RETIRED = {"planner.reuse_policy_scores": True}
 
 # Settings that may differ between a run and its resumption.
 RESUMABLE = frozenset(
