@@ -18,6 +18,14 @@ from typing import ClassVar
 OPTIMIZERS = ("adam", "laprop")  # elvis_mjx.model.optim's
 
 
+def _check_optimiser(section) -> None:
+    """The optimiser settings the world model's and the actor-critic's sections share."""
+    if section.optimizer not in OPTIMIZERS:
+        raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, got {section.optimizer!r}")
+    if section.warmup < 0:
+        raise ValueError(f"warmup must be >= 0 updates, got {section.warmup}")
+
+
 def episode_discount(episode_length: int) -> float:
     """γ from the episode length T in agent steps, as ELVIS's reference and TD-MPC2 derive it:
     clip(1 - 5/T, 0.95, 0.995) (0.99 for 500 steps)."""
@@ -107,10 +115,7 @@ class WorldModelConfig:
     warmup: int = 0  # updates over which the learning rate ramps up from 0 (0 = none; DreamerV3 1000)
 
     def __post_init__(self):
-        if self.optimizer not in OPTIMIZERS:
-            raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, got {self.optimizer!r}")
-        if self.warmup < 0:
-            raise ValueError(f"warmup must be >= 0 updates, got {self.warmup}")
+        _check_optimiser(self)
         if self.dtype not in ("float32", "bfloat16"):
             raise ValueError(f"dtype must be float32 or bfloat16, got {self.dtype!r}")
         for name in ("num_bins", "unroll"):
@@ -171,10 +176,7 @@ class ActorCriticConfig:
     warmup: int = 0  # updates over which the learning rates ramp up from 0 (0 = none; DreamerV3 1000)
 
     def __post_init__(self):
-        if self.optimizer not in OPTIMIZERS:
-            raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, got {self.optimizer!r}")
-        if self.warmup < 0:
-            raise ValueError(f"warmup must be >= 0 updates, got {self.warmup}")
+        _check_optimiser(self)
         if self.lambda_mode not in ("ucb", "fixed"):
             raise ValueError(f"lambda_mode must be 'ucb' or 'fixed', got {self.lambda_mode!r}")
         if self.lambda_schedule not in ("linear", "sigmoid"):

@@ -98,12 +98,15 @@ def _orbax_quiet():
         logger.setLevel(level)
 
 
+def _stored(carry, include_replay: bool):
+    """The part of the carry a checkpoint holds: all of it, or all but the replay."""
+    return carry if include_replay else carry.replace(replay=None)
+
+
 def checkpoint_bytes(carry, include_replay: bool = True) -> int:
     """About what a checkpoint of `carry` (arrays or their shapes) takes on disk: its arrays, with
     the replay where it is checkpointed, and room for metadata."""
-    if not include_replay:
-        carry = carry.replace(replay=None)
-    arrays = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(carry))
+    arrays = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(_stored(carry, include_replay)))
     return int(arrays * 1.05 + (16 << 20))
 
 
@@ -120,9 +123,7 @@ class Checkpointer:
 
     def _flat(self, carry) -> dict:
         """{path: leaf} without zero-size leaves (orbax cannot store those; the template has them)."""
-        if not self.include_replay:
-            carry = carry.replace(replay=None)
-        leaves = jax.tree_util.tree_flatten_with_path(carry)[0]
+        leaves = jax.tree_util.tree_flatten_with_path(_stored(carry, self.include_replay))[0]
         return {jax.tree_util.keystr(k): v for k, v in leaves if v.size > 0}
 
     def save(self, step: int, carry) -> None:

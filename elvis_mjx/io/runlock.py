@@ -23,10 +23,8 @@ class RunLocked(RuntimeError):
     """Another live process writes this run folder."""
 
 
-def acquire(run_dir: pathlib.Path):
-    """Takes RUN_DIR/.lock (the folder must exist); returns the open file that holds the lock."""
-    path = pathlib.Path(run_dir) / LOCK
-    fh = open(path, "a+")  # noqa: SIM115 - held open for the run's lifetime
+def _take(fh, run_dir) -> None:
+    """flock's exclusive lock on the open lock file, or RunLocked naming the pid it holds."""
     try:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -36,6 +34,12 @@ def acquire(run_dir: pathlib.Path):
         raise RunLocked(
             f"{run_dir} is being written by another train.py (pid {holder}); wait for it to end or stop it first"
         ) from None
+
+
+def acquire(run_dir: pathlib.Path):
+    """Takes RUN_DIR/.lock (the folder must exist); returns the open file that holds the lock."""
+    fh = open(pathlib.Path(run_dir) / LOCK, "a+")  # noqa: SIM115 - held open for the run's lifetime
+    _take(fh, run_dir)
     fh.seek(0)
     fh.truncate()
     fh.write(f"{os.getpid()}\n")
@@ -46,14 +50,6 @@ def acquire(run_dir: pathlib.Path):
 def check(run_dir: pathlib.Path) -> None:
     """RunLocked if another live process holds RUN_DIR's lock; nothing is made or kept."""
     path = pathlib.Path(run_dir) / LOCK
-    if not path.exists():
-        return
-    with open(path) as fh:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = fh.read().strip() or "unknown"
-            raise RunLocked(
-                f"{run_dir} is being written by another train.py (pid {holder}); wait for it to end or stop it first"
-            ) from None
-        fcntl.flock(fh, fcntl.LOCK_UN)
+    if path.exists():
+        with open(path) as fh:
+            _take(fh, run_dir)  # released when the file closes
