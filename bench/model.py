@@ -25,7 +25,7 @@ from bench.flops import matmul_flops  # noqa: E402
 from elvis_mjx import replay as buffer  # noqa: E402
 from elvis_mjx.agents.learner import configs, make_learner  # noqa: E402
 from elvis_mjx.presets import make_config  # noqa: E402
-from elvis_mjx.training.chunk import seed_axis  # noqa: E402
+from elvis_mjx.training.placement import seed_axis  # noqa: E402
 
 
 def fake_batch(key, b, t, a, size: int = 64):

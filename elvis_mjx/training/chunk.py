@@ -33,10 +33,31 @@ class TrainCarry(struct.PyTreeNode):
     pretrained: jax.Array  # bool []: the seed-data pretraining has run
 
 
-def seed_axis(seeds: int) -> Callable:
-    """per_seed(fn, **vmap_kwargs): fn over a leading seed axis (jax.vmap) in a multi-seed run,
-    fn itself in a lone run (whose carry has no seed axis)."""
-    return (lambda fn, **kw: jax.vmap(fn, **kw)) if seeds > 1 else (lambda fn, **kw: fn)
+def make_init(cfg: Config, env: BatchedEnv, agent: Agent, new_replay: Callable, per_seed: Callable) -> Callable:
+    """init(key [2], or keys [seeds, 2]) -> TrainCarry: each seed's state as its lone run's, the
+    counters (agent steps, loop steps, pretrained) once for all."""
+    n_pretrain = cfg.pretrain_update_count
+
+    def init_one(key) -> TrainCarry:
+        k_env, k_agent, key = jax.random.split(key, 3)
+        return TrainCarry(
+            env=env.reset(k_env),
+            act=agent.init_act_state(cfg.num_envs),
+            replay=new_replay(cfg.train.replay_capacity),
+            agent=agent.init(k_agent),
+            key=key,
+            env_steps=jnp.int32(0),
+            loop_steps=jnp.int32(0),
+            pretrained=jnp.bool_(n_pretrain == 0),
+        )
+
+    def init(key) -> TrainCarry:
+        carry = per_seed(init_one)(key)
+        if cfg.seeds > 1:
+            carry = carry.replace(env_steps=jnp.int32(0), loop_steps=jnp.int32(0), pretrained=carry.pretrained[0])
+        return carry
+
+    return init
 
 
 class Schedule(struct.PyTreeNode):
@@ -158,7 +179,9 @@ def make_summarize(updates: Updates) -> Callable:
     return summarize
 
 
-def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, host_updates: bool) -> Callable:
+def make_chunk(
+    cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, host_updates: bool, per_seed: Callable
+) -> Callable:
     """chunk(carry) -> (carry, ChunkSummary): `cfg.chunk_steps` loop steps in one `lax.scan`; with
     host updates the update phases due are only counted (run_chunk runs them after the scan).
 
@@ -167,12 +190,8 @@ def make_chunk(cfg: Config, agent: Agent, env: BatchedEnv, updates: Updates, hos
     from the shared counters: every seed's replay fills in step with the others, so the decisions
     stay `lax.cond`s (vmapping a cond on a per-seed predicate would run both branches)."""
     seq_len = agent.seq_len
-    per_seed = seed_axis(cfg.seeds)
-    add_row, seed_step, summarize = (
-        make_add_row(agent),
-        make_seed_step(cfg, agent, env, updates, host_updates),
-        make_summarize(updates),
-    )
+    add_row, summarize = make_add_row(agent), make_summarize(updates)
+    seed_step = make_seed_step(cfg, agent, env, updates, host_updates)
 
     def schedule(carry: TrainCarry, replay: buffer.Replay) -> Schedule:
         size = per_seed(buffer.size)(replay)

@@ -33,8 +33,8 @@ from elvis_mjx import replay as buffer
 from elvis_mjx.agents.base import Agent
 from elvis_mjx.config import Config
 from elvis_mjx.io.rollout import check_seed_index, make_evaluate, make_random_return
-from elvis_mjx.training.chunk import TrainCarry, make_chunk, seed_axis
-from elvis_mjx.training.placement import make_mesh, make_shard
+from elvis_mjx.training.chunk import TrainCarry, make_chunk, make_init
+from elvis_mjx.training.placement import make_mesh, make_shard, seed_axis
 from elvis_mjx.training.run_chunk import make_run_chunk
 from elvis_mjx.training.updates import make_updates
 from tasks.batched import BatchedEnv
@@ -67,33 +67,6 @@ def make_task(cfg: Config) -> tasks.Task:
     return tasks.make(cfg.task, **cfg.env.overrides())
 
 
-def make_init(cfg: Config, env: BatchedEnv, agent, new_replay: Callable) -> Callable:
-    """init(key [2], or keys [seeds, 2]) -> TrainCarry: each seed's state as its lone run's, the
-    counters (agent steps, loop steps, pretrained) once for all."""
-    n_pretrain = cfg.pretrain_update_count
-
-    def init_one(key) -> TrainCarry:
-        k_env, k_agent, key = jax.random.split(key, 3)
-        return TrainCarry(
-            env=env.reset(k_env),
-            act=agent.init_act_state(cfg.num_envs),
-            replay=new_replay(cfg.train.replay_capacity),
-            agent=agent.init(k_agent),
-            key=key,
-            env_steps=jnp.int32(0),
-            loop_steps=jnp.int32(0),
-            pretrained=jnp.bool_(n_pretrain == 0),
-        )
-
-    def init(key) -> TrainCarry:
-        carry = seed_axis(cfg.seeds)(init_one)(key)
-        if cfg.seeds > 1:
-            carry = carry.replace(env_steps=jnp.int32(0), loop_steps=jnp.int32(0), pretrained=carry.pretrained[0])
-        return carry
-
-    return init
-
-
 def seed_keys(seed: int, seeds: int) -> jax.Array:
     """PRNGKey(seed), or the keys of the lone runs with --seed seed, seed + 1, ... stacked [seeds, 2]."""
     if seeds == 1:
@@ -122,10 +95,11 @@ def make_trainer(cfg: Config, devices=None) -> Trainer:
 
 @functools.lru_cache(maxsize=8)
 def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
-    mesh = make_mesh(list(devices), cfg.num_envs)
     task = make_task(cfg)
     if task.config.obs_type != "pixels":
         raise ValueError("training needs pixel observations")
+    mesh = make_mesh(list(devices), cfg.num_envs)
+    per_seed, shard = seed_axis(cfg.seeds), make_shard(mesh, seed_axis=cfg.seeds > 1)
     env = BatchedEnv(task, cfg.num_envs)
     eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
     agent = agents.make(cfg, task)
@@ -137,9 +111,9 @@ def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
     replay_like = jax.eval_shape(lambda: new_replay(cfg.train.replay_capacity))
     updates = make_updates(cfg.train, agent, replay_like, mesh)
 
-    per_seed = seed_axis(cfg.seeds)
-    init = make_init(cfg, env, agent, new_replay)
-    chunk = make_chunk(cfg, agent, env, updates, host_updates)
+    init = make_init(cfg, env, agent, new_replay, per_seed)
+    chunk = make_chunk(cfg, agent, env, updates, host_updates, per_seed)
+    run_chunk = make_run_chunk(cfg, agent, chunk, updates, host_updates, per_seed)
     evaluate = make_evaluate(agent, eval_env, task, task.episode_length, cfg.eval_episodes)
     return Trainer(
         cfg=cfg,
@@ -149,13 +123,13 @@ def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
         chunk=chunk,
         evaluate=lambda carry, key: per_seed(evaluate)(carry.agent, key),
         random_return=make_random_return(eval_env, task.episode_length, cfg.eval_episodes),
-        shard=make_shard(mesh, seed_axis=cfg.seeds > 1),
+        shard=shard,
         replay_bytes=nbytes,
         env=env,
         agent=agent,
         update=updates.once,
         host_updates=host_updates,
-        run_chunk=make_run_chunk(cfg, agent, chunk, updates, host_updates),
+        run_chunk=run_chunk,
         note_eval=lambda carry, mean_return: carry.replace(agent=per_seed(agent.note_eval)(carry.agent, mean_return)),
         seeds=cfg.seeds,
         seed_keys=lambda seed: seed_keys(seed, cfg.seeds),

@@ -1,4 +1,5 @@
-"""Where a run's state lives: the envs split over the local devices, everything else replicated.
+"""Where a run's state lives: the envs split over the local devices, everything else replicated,
+and the seed axis of a multi-seed run in front of every per-seed leaf.
 
 The mesh has one axis, "data", over the local devices; every env-major array of the TrainCarry
 (env states, acting states, the replay's env axis) is split along it, so each device steps, acts
@@ -16,6 +17,12 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as PS
 
 from elvis_mjx import replay as buffer
+
+
+def seed_axis(seeds: int) -> Callable:
+    """per_seed(fn, **vmap_kwargs): fn over a leading seed axis (jax.vmap) in a multi-seed run,
+    fn itself in a lone run (whose carry has no seed axis)."""
+    return (lambda fn, **kw: jax.vmap(fn, **kw)) if seeds > 1 else (lambda fn, **kw: fn)
 
 
 def make_mesh(devices, num_envs: int) -> Mesh:

@@ -18,15 +18,14 @@ import numpy as np
 from elvis_mjx import replay as buffer
 from elvis_mjx.agents.base import Agent
 from elvis_mjx.config import Config
-from elvis_mjx.training.chunk import TrainCarry, seed_axis
+from elvis_mjx.training.chunk import TrainCarry
 from elvis_mjx.training.updates import Updates
 
 
-def make_host_loop(seeds: int) -> Callable:
+def make_host_loop(seeds: int, per_seed: Callable) -> Callable:
     """host_loop(once_jit, agent_state, replay, key, fold, n) -> (agent_state, replay, [metrics]):
     n top-level calls of a jitted update, with the keys split(fold_in(key, fold), n) (each seed's
     own in a multi-seed run); eager, since n changes from call to call."""
-    per_seed = seed_axis(seeds)
 
     def host_loop(once_jit, agent_state, replay, key, fold: int, n: int):
         split = lambda k: jax.random.split(jax.random.fold_in(k, fold), max(n, 1))  # noqa: E731
@@ -40,12 +39,14 @@ def make_host_loop(seeds: int) -> Callable:
     return host_loop
 
 
-def make_pretrain(cfg: Config, agent: Agent, updates: Updates, host_updates: bool) -> Callable:
+def make_pretrain(
+    cfg: Config, agent: Agent, updates: Updates, host_updates: bool, per_seed: Callable, host_loop: Callable
+) -> Callable:
     """pretrain(carry) -> (carry, updates run): the seed pretraining if it is due (the seed phase's
     agent steps taken, not pretrained yet, `seq_len` rows in the replay), else the carry as it is.
     Its `n` updates of `agent.pretrain` take the keys an in-scan phase of them would (from the
     carry's key, folded with 2): top-level calls with host updates, one jitted phase otherwise."""
-    n, per_seed, host_loop = cfg.pretrain_update_count, seed_axis(cfg.seeds), make_host_loop(cfg.seeds)
+    n = cfg.pretrain_update_count
     once_jit = jax.jit(per_seed(lambda st, rb, k: updates.once(st, rb, k, agent.pretrain)), donate_argnums=(0, 1))
     phase_jit = jax.jit(
         per_seed(lambda st, rb, k: updates.phase(st, rb, k, n, agent.pretrain)[:2]), donate_argnums=(0, 1)
@@ -69,13 +70,15 @@ def make_pretrain(cfg: Config, agent: Agent, updates: Updates, host_updates: boo
     return pretrain
 
 
-def make_run_chunk(cfg: Config, agent: Agent, chunk: Callable, updates: Updates, host_updates: bool) -> Callable:
+def make_run_chunk(
+    cfg: Config, agent: Agent, chunk: Callable, updates: Updates, host_updates: bool, per_seed: Callable
+) -> Callable:
     """run_chunk(carry) -> (carry, summary): the seed pretraining if due (make_pretrain), the jitted
     chunk (donating its carry), then, with host updates, the update phases that fell due in it as
     top-level jitted updates. Summary values are floats, or lists of one float per seed in a
     multi-seed run."""
-    per_seed, host_loop = seed_axis(cfg.seeds), make_host_loop(cfg.seeds)
-    pretrain = make_pretrain(cfg, agent, updates, host_updates)
+    host_loop = make_host_loop(cfg.seeds, per_seed)
+    pretrain = make_pretrain(cfg, agent, updates, host_updates, per_seed, host_loop)
     chunk_jit = jax.jit(chunk, donate_argnums=0)
     update_jit = jax.jit(per_seed(updates.once), donate_argnums=(0, 1))
 
