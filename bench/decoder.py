@@ -59,12 +59,13 @@ def measure(frames: int, size: int, depth: int, dtype: str, feat_size: int = 128
         for name, cls in (("ConvTranspose", TransposedDecoder), ("UpConv", Decoder))
     }
     params = forms["UpConv"].init(keys[2], feat)
-    row, grads = [frames, f"{size}x{size}", depth, dtype], []
+    row = [frames, f"{size}x{size}", depth, dtype]
     for module in forms.values():
-        _, sec, g = timed(fwd_bwd(module), params, feat, target, repeats=5)
-        row.append(1000 * sec)
-        grads.append(g)
-    tol = 1e-4 if dtype == "float32" else 3e-2
+        row.append(1000 * timed(fwd_bwd(module), params, feat, target, repeats=5)[1])
+    # The check at highest precision: a GPU's default float32 matmuls and convolutions round to TF32.
+    with jax.default_matmul_precision("highest"):
+        grads = [fwd_bwd(module)(params, feat, target) for module in forms.values()]
+    tol = 1e-4 if dtype == "float32" else 1e-1  # bfloat16 keeps ~3 digits; a wrong form is off by O(1)
     for a, b in zip(*map(jax.tree.leaves, grads), strict=True):
         err = float(jnp.linalg.norm(a - b) / jnp.linalg.norm(b))
         assert err < tol, f"the two forms' gradients differ by {err:.2e}"
