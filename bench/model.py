@@ -22,7 +22,7 @@ import jax.numpy as jnp  # noqa: E402
 
 from bench.common import print_table, save, timed  # noqa: E402
 from bench.flops import matmul_flops  # noqa: E402
-from elvis_mjx import replay as buffer  # noqa: E402
+from elvis_mjx import replay_buffer  # noqa: E402
 from elvis_mjx.agents.learner import configs, make_learner  # noqa: E402
 from elvis_mjx.presets import make_config  # noqa: E402
 from elvis_mjx.training.placement import seed_axis  # noqa: E402
@@ -30,7 +30,7 @@ from elvis_mjx.training.placement import seed_axis  # noqa: E402
 
 def fake_batch(key, b, t, a, size: int = 64):
     k1, k2, k3 = jax.random.split(key, 3)
-    return buffer.Step(
+    return replay_buffer.Step(
         obs=jax.random.randint(k1, (b, t, size, size, 3), 0, 255).astype(jnp.uint8),
         action=jax.random.uniform(k2, (b, t, a), minval=-1, maxval=1),
         reward=jax.random.uniform(k3, (b, t)),

@@ -27,7 +27,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench.common import restore_run  # noqa: E402
-from elvis_mjx import replay as buffer  # noqa: E402
+from elvis_mjx import replay_buffer  # noqa: E402
 from elvis_mjx.agents import tdmpc2_learner as td  # noqa: E402
 from elvis_mjx.config import Config  # noqa: E402
 from elvis_mjx.model.networks import TwoHot  # noqa: E402
@@ -50,7 +50,7 @@ def main():
 
     @jax.jit
     def stats(replay, params, key):  # arguments, not closed over: the replay is hundreds of MiB
-        batch = buffer.sample(replay, key, tr.agent.batch_size, tr.agent.seq_len)
+        batch = replay_buffer.sample(replay, key, tr.agent.batch_size, tr.agent.seq_len)
         w = td.windows(batch, tcfg)
         z = model.apply(params, w.obs, method=td.Model.encode)  # [H+1, B, latent]
         pred = model.apply(params, z[:-1], w.action, method=td.Model.next)  # one step from each real z

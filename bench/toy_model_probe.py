@@ -27,8 +27,7 @@ import numpy as np  # noqa: E402
 from scipy.stats import spearmanr  # noqa: E402
 
 import tasks.toy_reach as toy  # noqa: E402
-from elvis_mjx import agents  # noqa: E402
-from elvis_mjx import replay as buffer  # noqa: E402
+from elvis_mjx import agents, replay_buffer  # noqa: E402
 from elvis_mjx.agents.policy import make_world_model_score  # noqa: E402
 from elvis_mjx.model.rssm import WorldModel, initial_belief  # noqa: E402
 from elvis_mjx.presets import make_config  # noqa: E402
@@ -61,7 +60,7 @@ def main():
     def collect(key):
         def body(c, k):
             s, prev = c
-            row = buffer.Step(s.obs, jnp.where(s.first[:, None], 0.0, prev), s.reward, s.discount, s.first)
+            row = replay_buffer.Step(s.obs, jnp.where(s.first[:, None], 0.0, prev), s.reward, s.discount, s.first)
             act = jax.random.uniform(k, (n_env, task.action_size), minval=-1, maxval=1)
             return (env.step(s, act), act), row
 

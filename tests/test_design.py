@@ -51,7 +51,7 @@ def test_no_agent_imports_another_agent():
 
 # Packages by floor, lowest first: each imports only from packages below it (and from tasks/).
 FLOORS = [
-    {"shapes", "config", "replay", "anchors"},
+    {"shapes", "config", "replay_buffer", "anchors"},
     {"model", "io"},
     {"agents"},
     {"presets", "training"},

@@ -13,8 +13,8 @@ import numpy as np
 import optax
 import pytest
 
-from elvis_mjx import replay as buffer
-from elvis_mjx.model import actor_critic as ac
+from elvis_mjx import replay_buffer
+from elvis_mjx.model import actor_critic
 from elvis_mjx.model.rssm import (
     Belief,
     WorldModel,
@@ -29,7 +29,7 @@ from elvis_mjx.model.rssm import (
 from tests.test_tdmpc2 import _two_hot_ce
 
 TINY = WorldModelConfig(action_size=2, deter=16, stoch=4, classes=4, hidden=16, depth=4, num_bins=31, bin_limit=10.0)
-TINY_AC = ac.ActorCriticConfig(horizon=4, critics=3, hidden=16, layers=1, discount=0.99)
+TINY_AC = actor_critic.ActorCriticConfig(horizon=4, critics=3, hidden=16, layers=1, discount=0.99)
 
 
 def np_reinforce(mean, std, a, adv, w, eta):
@@ -44,7 +44,7 @@ def test_reinforce_loss_and_gradient_match_numpy():
     std = rng.uniform(0.1, 1.0, (4, 5, 2))
     a = np.clip(mean + std * rng.normal(size=mean.shape), -1, 1)
     adv, w = rng.normal(size=(4, 5)), 0.99 ** np.arange(4)[:, None] * np.ones((4, 5))
-    f = lambda m, s: ac.reinforce_loss(m, s, jnp.asarray(a), jnp.asarray(adv), jnp.asarray(w), 0.3)
+    f = lambda m, s: actor_critic.reinforce_loss(m, s, jnp.asarray(a), jnp.asarray(adv), jnp.asarray(w), 0.3)
     np.testing.assert_allclose(
         float(f(jnp.asarray(mean), jnp.asarray(std))), np_reinforce(mean, std, a, adv, w, 0.3), rtol=1e-5
     )
@@ -66,11 +66,13 @@ def test_reinforce_gradient_is_unbiased_at_a_constant_advantage(mu):
     sample for the std at mean 0, std 0.89, and +0.22 for the mean at mean 0.6: both fail here."""
     n, std0 = 200_000, 0.89
     mean, std = jnp.full((n, 1), mu), jnp.full((n, 1), std0)
-    draw = ac.sample_action(mean, std, jax.random.PRNGKey(0))  # the sampler imagination uses
+    draw = actor_critic.sample_action(mean, std, jax.random.PRNGKey(0))  # the sampler imagination uses
     assert float(jnp.mean(jnp.abs(draw.raw) > 1)) > 0.2  # many samples land outside the bound
     np.testing.assert_allclose(np.asarray(draw.action), np.clip(np.asarray(draw.raw), -1, 1), atol=1e-6)
     ones = jnp.ones(n)
-    g_mean, g_std = jax.grad(lambda m, s: ac.reinforce_loss(m, s, draw.raw, ones, ones, 0.0), (0, 1))(mean, std)
+    g_mean, g_std = jax.grad(lambda m, s: actor_critic.reinforce_loss(m, s, draw.raw, ones, ones, 0.0), (0, 1))(
+        mean, std
+    )
     x = np.asarray(draw.raw, np.float64)[:, 0]
     per_mean = -(x - mu) / std0**2  # d/dmean of -log N(x; mean, std) per sample
     per_std = -((x - mu) ** 2 / std0**3 - 1 / std0)
@@ -81,13 +83,13 @@ def test_reinforce_gradient_is_unbiased_at_a_constant_advantage(mu):
 
 
 def test_imagination_steps_on_bounded_actions_and_returns_the_raw_samples():
-    nets = ac.make_nets(TINY, dataclasses.replace(TINY_AC, horizon=3))
+    nets = actor_critic.make_nets(TINY, dataclasses.replace(TINY_AC, horizon=3))
     _, wm_params = init_world_model(TINY, jax.random.PRNGKey(0))
     feat = jnp.zeros((1, TINY.feat_size))
     actor = nets.actor.init(jax.random.PRNGKey(1), feat)
     params = {"wm": wm_params, "actor": actor}
     start = initial_belief(TINY, (64,))
-    feats, draws, _ = ac.imagine_with_actor(nets, params, start, jax.random.PRNGKey(2))
+    feats, draws, _ = actor_critic.imagine_with_actor(nets, params, start, jax.random.PRNGKey(2))
     assert draws.raw.shape == (3, 64, 2) and float(jnp.mean(jnp.abs(draws.raw) > 1)) > 0.05
     # Replaying step 0 by hand: the world model took bound(x), whose values are clip(x).
     k_a, k_s = jax.random.split(jax.random.split(jax.random.PRNGKey(2), 3)[0])
@@ -97,24 +99,24 @@ def test_imagination_steps_on_bounded_actions_and_returns_the_raw_samples():
 
 def test_bound_keeps_a_gradient_where_a_clip_has_none():
     x = jnp.asarray([0.3, 1.5, -3.0])
-    np.testing.assert_allclose(np.asarray(ac.bound(x)), [0.3, 1.0, -1.0], atol=1e-7)
-    g_bound = np.asarray(jax.grad(lambda v: jnp.sum(ac.bound(v) * jnp.asarray([1.0, 2.0, 3.0])))(x))
+    np.testing.assert_allclose(np.asarray(actor_critic.bound(x)), [0.3, 1.0, -1.0], atol=1e-7)
+    g_bound = np.asarray(jax.grad(lambda v: jnp.sum(actor_critic.bound(v) * jnp.asarray([1.0, 2.0, 3.0])))(x))
     g_clip = np.asarray(jax.grad(lambda v: jnp.sum(jnp.clip(v, -1, 1) * jnp.asarray([1.0, 2.0, 3.0])))(x))
     np.testing.assert_allclose(g_bound, [1.0, 2.0 / 1.5, 3.0 / 3.0], rtol=1e-6)
     assert g_clip[1] == 0.0 and g_clip[2] == 0.0 and np.all(g_bound != 0.0)
 
 
 def test_critic_loss_is_the_reference_sum_of_two_cross_entropies():
-    nets = ac.make_nets(TINY, TINY_AC)
+    nets = actor_critic.make_nets(TINY, TINY_AC)
     kc, ks, kf, kr, kp = jax.random.split(jax.random.PRNGKey(0), 5)
     feat = jnp.zeros((1, TINY.feat_size))
     critic, slow = nets.critics.init(kc, feat), nets.critics.init(ks, feat)
     feats = jax.random.normal(kf, (TINY_AC.horizon + 1, 6, TINY.feat_size))
     ret = 3.0 * jax.random.normal(kr, (TINY_AC.horizon, 6))
     weight = jnp.ones((TINY_AC.horizon + 1, 6)).at[3:, 2].set(0.0)
-    loss, metrics = ac.critic_loss(nets, critic, slow, feats, ret, weight, kp)
+    loss, metrics = actor_critic.critic_loss(nets, critic, slow, feats, ret, weight, kp)
     logits = np.asarray(nets.critics.apply(critic, feats[:-1]))  # [E, H, N, bins]
-    slow_v = np.asarray(ac.critic_values(nets, slow, feats[:-1]))  # [E, H, N]
+    slow_v = np.asarray(actor_critic.critic_values(nets, slow, feats[:-1]))  # [E, H, N]
     pair = np.asarray(jax.random.permutation(kp, 3)[:2])
     target = np.minimum(slow_v[pair[0]], slow_v[pair[1]])
     ce = _two_hot_ce(logits, np.broadcast_to(np.asarray(ret), logits.shape[:-1]), 31, 10.0)
@@ -126,7 +128,7 @@ def test_critic_loss_is_the_reference_sum_of_two_cross_entropies():
 
 def _batch(key, b=2, t=5):
     k1, k2, k3, k4 = jax.random.split(key, 4)
-    return buffer.Step(
+    return replay_buffer.Step(
         obs=jax.random.randint(k1, (b, t, 64, 64, 3), 0, 255).astype(jnp.uint8),
         action=jax.random.uniform(k2, (b, t, 2), minval=-1, maxval=1),
         reward=jnp.zeros((b, t)),
@@ -158,17 +160,17 @@ def test_a_window_starting_mid_episode_starts_from_the_stored_belief():
 
 
 def test_write_latents_puts_each_posterior_before_the_next_row():
-    rb = buffer.create(4 * 10, 4, (64, 64, 3), 2, latent=(TINY.deter, TINY.stoch))
+    rb = replay_buffer.create(4 * 10, 4, (64, 64, 3), 2, latent=(TINY.deter, TINY.stoch))
     for i in range(10):
         row = jax.tree.map(lambda v: jnp.zeros(v.shape[1:], v.dtype), rb.data).replace(reward=jnp.full((4,), float(i)))
-        rb = buffer.add(rb, row)
+        rb = replay_buffer.add(rb, row)
     # Three non-overlapping windows (rows a window shares with another get either's posterior).
     t, env = jnp.asarray([[0, 1, 2, 3, 4], [5, 6, 7, 8, 9], [3, 4, 5, 6, 7]]), jnp.asarray([1, 1, 2])
-    st, se = buffer.sample_index(rb, jax.random.PRNGKey(0), 3, 5)
+    st, se = replay_buffer.sample_index(rb, jax.random.PRNGKey(0), 3, 5)
     assert st.shape == (3, 5) and se.shape == (3,) and bool(jnp.all(jnp.diff(st, axis=1) % 10 == 1))
     deter = jnp.arange(3 * 5 * TINY.deter, dtype=jnp.float32).reshape(3, 5, TINY.deter) / 100
     stoch = (jnp.arange(3 * 5 * TINY.stoch).reshape(3, 5, TINY.stoch) % TINY.classes).astype(jnp.uint8)
-    out = buffer.write_latents(rb, t, env, deter, stoch)
+    out = replay_buffer.write_latents(rb, t, env, deter, stoch)
     t, env = np.asarray(t), np.asarray(env)
     got_d = np.asarray(out.data.belief_deter, np.float32)
     got_s = np.asarray(out.data.belief_stoch)
@@ -190,9 +192,9 @@ class ScoreCase(NamedTuple):
     the gate signal varies across states), one env's initial belief, 7 random 6-step sequences and a
     key; `score` is the planner's score of those sequences, `rollout` their imagined features."""
 
-    nets: ac.Nets
+    nets: actor_critic.Nets
     params: dict
-    norms: ac.ACNorms
+    norms: actor_critic.ACNorms
     belief: Belief
     acts: jax.Array
     key: jax.Array
@@ -226,7 +228,9 @@ def test_planner_uncertainty_bonus_adds_the_depth_weighted_gate_signal():
     """Training-time optimism (reference unc_beta, gamma_depth): score + b Σ_t 0.97^t norm_t."""
     case = _score_case()
     plain, bonus = case.score(), case.score(bonus=0.5, depth=0.9)
-    vals = np.asarray(ac.critic_values(case.nets, case.params["critic"], case.rollout(mode=True)))  # [E, H+1, N]
+    vals = np.asarray(
+        actor_critic.critic_values(case.nets, case.params["critic"], case.rollout(mode=True))
+    )  # [E, H+1, N]
     mu, sd = vals.mean(0), vals.std(0)
     norm = (1 + sd / (np.abs(mu) + 1e-6) - 0.0) / (1.0 + 1e-6)  # spread gate, scales at offset 0 / value 1
     expect = 0.5 * np.sum(0.9 ** np.arange(6)[:, None] * norm[:6], 0)
@@ -239,7 +243,9 @@ def test_planner_score_on_sampled_latents_is_the_return_of_that_sampled_rollout(
     latents drawn by the call's key, the same at every call with that key, not the mode's score."""
     case = _score_case()
     sampled = case.score(mode=False)
-    want = np.asarray(ac.imagined_return(case.nets, case.params, case.rollout(mode=False), case.norms.lam).ret[0])
+    want = np.asarray(
+        actor_critic.imagined_return(case.nets, case.params, case.rollout(mode=False), case.norms.lam).ret[0]
+    )
     np.testing.assert_allclose(sampled, want, rtol=1e-5, atol=1e-6)
     np.testing.assert_array_equal(case.score(mode=False), sampled)
     other = case.score(jax.random.PRNGKey(3), mode=False)
@@ -354,7 +360,7 @@ def test_replay_return_is_dreamerv3s_with_episode_ends_from_is_first():
     is_first = np.zeros((b, t), bool)
     is_first[0, 4] = is_first[2, 1] = is_first[2, 7] = True  # auto-reset: the row before is the last obs
     last = np.concatenate([is_first[:, 1:], np.zeros((b, 1), bool)], 1).astype(float)
-    ret, weight = ac.replay_return(
+    ret, weight = actor_critic.replay_return(
         jnp.asarray(reward), jnp.asarray(cont), jnp.asarray(is_first), jnp.asarray(boot), 0.997, 0.95
     )
     expect = np_dreamer_lambda_return(last, 1 - cont, reward, boot, 0.997, 0.95)

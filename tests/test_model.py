@@ -7,18 +7,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from elvis_mjx import replay as buffer
+from elvis_mjx import replay_buffer
 from elvis_mjx.agents.learner import make_learner
-from elvis_mjx.model import actor_critic as ac
+from elvis_mjx.model import actor_critic
 from elvis_mjx.model.rssm import WorldModelConfig, features, init_world_model, initial_belief, observe, world_model_loss
 
 TINY = WorldModelConfig(action_size=2, deter=32, stoch=4, classes=4, hidden=32, depth=4, num_bins=31)
-TINY_AC = ac.ActorCriticConfig(horizon=5, critics=3, hidden=32, layers=1, discount=0.99)
+TINY_AC = actor_critic.ActorCriticConfig(horizon=5, critics=3, hidden=32, layers=1, discount=0.99)
 
 
 def random_batch(key, b=3, t=6, a=2):
     k1, k2, k3 = jax.random.split(key, 3)
-    return buffer.Step(
+    return replay_buffer.Step(
         obs=jax.random.randint(k1, (b, t, 64, 64, 3), 0, 255).astype(jnp.uint8),
         action=jax.random.uniform(k2, (b, t, a), minval=-1, maxval=1),
         reward=jax.random.normal(k3, (b, t)),
@@ -168,7 +168,7 @@ def test_world_model_learns_pixel_episodes():
     # Replay layout: at index t the obs, the action taken before it and the reward on arriving.
     prev_a = jnp.concatenate([jnp.zeros_like(act[:1]), act[:-1]], 0)
     prev_r = jnp.concatenate([jnp.zeros_like(rew[:1]), rew[:-1]], 0)
-    batch = buffer.Step(
+    batch = replay_buffer.Step(
         obs=bm(obs),
         action=bm(prev_a),
         reward=bm(prev_r),

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import pytest
 
 from elvis_mjx.agents.learner import make_learner
-from elvis_mjx.model import planner as mppi
+from elvis_mjx.model import planner
 from elvis_mjx.model.returns import lambda_return
 from elvis_mjx.shapes import expect
 from tests.test_model import TINY, TINY_AC, random_batch
@@ -39,13 +39,13 @@ def test_a_wrong_batch_fails_the_update_at_trace_time():
 
 
 def test_planner_and_lambda_return_check_their_inputs():
-    cfg = mppi.PlannerConfig(
+    cfg = planner.PlannerConfig(
         modes=2, samples=8, horizon=4, iterations=1, elites=2, policy_samples_min=0, policy_samples_max=0
     )
-    state = mppi.PlannerState.create(cfg, 3)
+    state = planner.PlannerState.create(cfg, 3)
     score = lambda acts: -jnp.sum(acts**2, (1, 2))
-    jax.eval_shape(lambda k: mppi.plan(score, state, jnp.zeros((4, 3)), k, cfg), jax.random.PRNGKey(0))
+    jax.eval_shape(lambda k: planner.plan(score, state, jnp.zeros((4, 3)), k, cfg), jax.random.PRNGKey(0))
     with pytest.raises(ValueError, match=r"prior_actions has shape \(5, 3\); expected \(4, 3\)"):
-        jax.eval_shape(lambda k: mppi.plan(score, state, jnp.zeros((5, 3)), k, cfg), jax.random.PRNGKey(0))
+        jax.eval_shape(lambda k: planner.plan(score, state, jnp.zeros((5, 3)), k, cfg), jax.random.PRNGKey(0))
     with pytest.raises(ValueError, match=r"values has shape \(2, 6\); expected \(2, 5\)"):
         lambda_return(jnp.zeros((2, 5)), jnp.zeros((2, 6)), 0.95, 0.99)

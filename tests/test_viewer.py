@@ -160,7 +160,7 @@ def test_viewer_exports_an_episode_without_touching_the_views(cartpole_run):
 
 
 def test_equal_mode_scores_give_equal_bars():
-    from viewer.scene import mode_bars
+    from viewer.drawing import mode_bars
 
     # The three modes: 0.2328 each in their labels, apart by float noise (1e-5).
     noisy = mode_bars(np.array([0.23281, 0.232805, 0.2328], np.float32))

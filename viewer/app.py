@@ -45,7 +45,7 @@ import viser
 
 from elvis_mjx.io.rollout import folder as rollout_folder
 from elvis_mjx.io.rollout import read as read_rollout
-from viewer import scene as scenes
+from viewer import drawing
 
 if TYPE_CHECKING:
     import tasks
@@ -85,8 +85,8 @@ class Viewer:
         self.lock = threading.RLock()
         self.task: tasks.Task | None = None
         self.task_name: str | None = None
-        self.kin: scenes.Kinematics | None = None
-        self.geoms: list[scenes.GeomMesh] = []
+        self.kin: drawing.Kinematics | None = None
+        self.geoms: list[drawing.GeomMesh] = []
         self.episodes: tuple[str, ...] = (NONE,)
         self.error: str | None = None  # what stops the run from being shown (missing or unreadable files)
         self.curve_data: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -173,8 +173,8 @@ class Viewer:
             self.kin, self.geoms = None, []
             centre = np.zeros(3)
         else:
-            self.kin = scenes.Kinematics(model, task.action_repeat * task.n_sub_steps)
-            self.geoms = scenes.geom_meshes(model)
+            self.kin = drawing.Kinematics(model, task.action_repeat * task.n_sub_steps)
+            self.geoms = drawing.geom_meshes(model)
             centre = self.kin.poses(model.qpos0)[0].mean(0)
         # Look at the tracked body from the front-left, as the DMC cameras roughly do.
         self.server.initial_camera.look_at = np.asarray(centre, np.float64)
@@ -208,7 +208,7 @@ class Viewer:
         """A mode's action sequence replayed from step t's state, as points [H + 1, 3]."""
         if self.kin is not None:
             return self.kin.replay(ro["qpos"][t], ro["qvel"][t], actions)
-        xy = scenes.spray_replay(self.task, ro["qpos"][t], ro["qvel"][t], actions)
+        xy = drawing.spray_replay(self.task, ro["qpos"][t], ro["qvel"][t], actions)
         return np.concatenate([xy, np.full((xy.shape[0], 1), 0.3)], 1)
 
     # ------------------------------------------------------------------ curves, playback (shared)
@@ -453,7 +453,7 @@ class View:
                 h.position, h.wxyz = pos[gm.geom], quat[gm.geom]
         elif "height" in ro and app.task is not None:
             c = app.task.config
-            verts, faces = scenes.heightmap_mesh(ro["height"][t], c.panel_size, z_scale=5.0)
+            verts, faces = drawing.heightmap_mesh(ro["height"][t], c.panel_size, z_scale=5.0)
             self.geom_handles[-2] = self.scene.add_mesh_simple(
                 "/geoms/heightmap", verts, faces, color=(194, 160, 110), flat_shading=False
             )
@@ -472,7 +472,7 @@ class View:
             return
         means, scores, best = ro["mean"][t], ro["mode_scores"][t], int(ro["best_mode"][t])
         m = means.shape[0]
-        bars = scenes.mode_bars(scores)  # equal scores: equal bars and paths
+        bars = drawing.mode_bars(scores)  # equal scores: equal bars and paths
         show_modes = self.show_modes.value if with_gui else True
         for i in range(m if show_modes else 0):
             # Lifted above the tracked body (one step per mode) so the paths are not hidden inside it.

@@ -24,7 +24,7 @@ from flax import struct
 
 if TYPE_CHECKING:  # types only: the contract's batch and beliefs
     from elvis_mjx.model.rssm import Belief
-    from elvis_mjx.replay import Step
+    from elvis_mjx.replay_buffer import Step
 
 
 NormsT = TypeVar("NormsT")

@@ -24,9 +24,7 @@ from flax import struct
 
 from elvis_mjx.agents import policy
 from elvis_mjx.agents.base import Agent, AgentState, guarded_step, nonfinite_parts, to_uint8
-from elvis_mjx.model import actor_critic as ac
-from elvis_mjx.model import planner as mppi
-from elvis_mjx.model import returns as rets
+from elvis_mjx.model import actor_critic, planner, returns
 from elvis_mjx.model.optim import make_optimizer
 from elvis_mjx.model.rssm import (
     Belief,
@@ -37,7 +35,7 @@ from elvis_mjx.model.rssm import (
     init_world_model,
     world_model_loss,
 )
-from elvis_mjx.replay import Step
+from elvis_mjx.replay_buffer import Step
 
 if TYPE_CHECKING:  # the run's config nests this package's configs
     from elvis_mjx.config import Config
@@ -45,7 +43,7 @@ if TYPE_CHECKING:  # the run's config nests this package's configs
 
 @dataclasses.dataclass(frozen=True)
 class Learner:
-    nets: ac.Nets
+    nets: actor_critic.Nets
     optims: dict[str, optax.GradientTransformation]
     init: Callable  # key -> AgentState
     update: Callable  # (state, batch, key) -> (state, metrics, posteriors Belief [T, B])
@@ -59,11 +57,13 @@ class Grads(struct.PyTreeNode):
     loss: dict[str, jax.Array]
     grads: dict[str, Any]
     metrics: dict[str, jax.Array]
-    norms: ac.ACNorms
+    norms: actor_critic.ACNorms
     posts: Belief
 
 
-def make_optims(wm_cfg: WorldModelConfig, ac_cfg: ac.ActorCriticConfig) -> dict[str, optax.GradientTransformation]:
+def make_optims(
+    wm_cfg: WorldModelConfig, ac_cfg: actor_critic.ActorCriticConfig
+) -> dict[str, optax.GradientTransformation]:
     """One optax optimiser per trained part: the world model, the actor, the critics."""
     ac_opt = lambda eps: make_optimizer(ac_cfg.optimizer, ac_cfg.lr, eps, ac_cfg.clip, ac_cfg.warmup)  # noqa: E731
     return {
@@ -73,10 +73,12 @@ def make_optims(wm_cfg: WorldModelConfig, ac_cfg: ac.ActorCriticConfig) -> dict[
     }
 
 
-def make_init(nets: ac.Nets, optims: dict[str, optax.GradientTransformation], wm_cfg: WorldModelConfig) -> Callable:
+def make_init(
+    nets: actor_critic.Nets, optims: dict[str, optax.GradientTransformation], wm_cfg: WorldModelConfig
+) -> Callable:
     """init(key) -> AgentState: fresh parameters, the slow critics a copy of the critics."""
 
-    def init(key) -> AgentState[ac.ACNorms]:
+    def init(key) -> AgentState[actor_critic.ACNorms]:
         k_wm, k_a, k_c = jax.random.split(key, 3)
         _, wm_params = init_world_model(wm_cfg, k_wm)
         feat = jnp.zeros((1, wm_cfg.feat_size))
@@ -89,20 +91,22 @@ def make_init(nets: ac.Nets, optims: dict[str, optax.GradientTransformation], wm
             "slow_critic": jax.tree.map(jnp.copy, critic_params),  # own buffers (donation)
         }
         opt = {k: optims[k].init(params[k]) for k in optims}
-        return AgentState(params, opt, ac.ACNorms.create(), jnp.int32(0), jnp.int32(0))
+        return AgentState(params, opt, actor_critic.ACNorms.create(), jnp.int32(0), jnp.int32(0))
 
     return init
 
 
-def critic_loss(nets: ac.Nets, critic_params, slow_params, aux: ac.ActorLossAux, posts: Belief, batch: Step, key):
+def critic_loss(
+    nets: actor_critic.Nets, critic_params, slow_params, aux: actor_critic.ActorLossAux, posts: Belief, batch: Step, key
+):
     """On the imagined returns, plus (`repval` > 0) on the replayed window's own returns."""
     ac_cfg = nets.ac_cfg
     k_i, k_r = jax.random.split(key)
-    loss, metrics = ac.critic_loss(nets, critic_params, slow_params, aux.feats, aux.ret, aux.weight, k_i)
+    loss, metrics = actor_critic.critic_loss(nets, critic_params, slow_params, aux.feats, aux.ret, aux.weight, k_i)
     if ac_cfg.repval > 0:
         t, b = posts.deter.shape[:2]
         boot = aux.ret[0].reshape(t, b)  # imagination started from every posterior, T-major
-        r_loss, r_metrics = ac.replay_critic_loss(
+        r_loss, r_metrics = actor_critic.replay_critic_loss(
             nets, critic_params, slow_params, features(posts), batch.reward, batch.cont, batch.is_first, boot, k_r
         )
         loss = loss + ac_cfg.repval * r_loss
@@ -110,7 +114,9 @@ def critic_loss(nets: ac.Nets, critic_params, slow_params, aux: ac.ActorLossAux,
     return loss, metrics
 
 
-def compute_grads(nets: ac.Nets, state: AgentState[ac.ACNorms], batch: Step, key, train_ac: bool) -> Grads:
+def compute_grads(
+    nets: actor_critic.Nets, state: AgentState[actor_critic.ACNorms], batch: Step, key, train_ac: bool
+) -> Grads:
     """The world model's loss and gradient on the batch, then (train_ac) the actor's and the critics'
     on imagination from every posterior state of it."""
     ac_cfg = nets.ac_cfg
@@ -125,15 +131,18 @@ def compute_grads(nets: ac.Nets, state: AgentState[ac.ACNorms], batch: Step, key
     start = Belief(start.deter, start.stoch, start.logits)
     # The λ gate's running scales follow the critics on these real states (reference order:
     # before the imagined returns that they normalise).
-    lam = rets.update_lambda_scales(
-        state.norms.lam, ac.critic_values(nets, params["critic"], features(start)), ac_cfg.ucb_beta, ac_cfg.norm_rate
+    lam = returns.update_lambda_scales(
+        state.norms.lam,
+        actor_critic.critic_values(nets, params["critic"], features(start)),
+        ac_cfg.ucb_beta,
+        ac_cfg.norm_rate,
     )
     out = Grads({"wm": wm_loss}, {"wm": wm_grads}, dict(wm_metrics), state.norms.replace(lam=lam), posts)
     if not train_ac:
         return out
     with jax.named_scope("actor"):
         (a_loss, aux), a_grads = jax.value_and_grad(
-            lambda ap: ac.actor_loss(nets, ap, params, start, out.norms, k_ac), has_aux=True
+            lambda ap: actor_critic.actor_loss(nets, ap, params, start, out.norms, k_ac), has_aux=True
         )(params["actor"])
     with jax.named_scope("critics"):
         (c_loss, c_metrics), c_grads = jax.value_and_grad(
@@ -148,8 +157,11 @@ def compute_grads(nets: ac.Nets, state: AgentState[ac.ACNorms], batch: Step, key
 
 
 def apply_grads(
-    nets: ac.Nets, optims: dict[str, optax.GradientTransformation], state: AgentState[ac.ACNorms], g: Grads
-) -> tuple[AgentState[ac.ACNorms], dict[str, jax.Array]]:
+    nets: actor_critic.Nets,
+    optims: dict[str, optax.GradientTransformation],
+    state: AgentState[actor_critic.ACNorms],
+    g: Grads,
+) -> tuple[AgentState[actor_critic.ACNorms], dict[str, jax.Array]]:
     """Each part's optimiser step, the slow critics' EMA (when the critics trained), the whole update
     kept only if every loss and gradient is finite. Returns (state, metrics incl. the health ones)."""
     params = state.params
@@ -173,8 +185,8 @@ def apply_grads(
     return new_state, metrics
 
 
-def make_learner(wm_cfg: WorldModelConfig, ac_cfg: ac.ActorCriticConfig) -> Learner:
-    nets = ac.make_nets(wm_cfg, ac_cfg)
+def make_learner(wm_cfg: WorldModelConfig, ac_cfg: actor_critic.ActorCriticConfig) -> Learner:
+    nets = actor_critic.make_nets(wm_cfg, ac_cfg)
     optims = make_optims(wm_cfg, ac_cfg)
 
     def step(state: AgentState, batch: Step, key, train_ac: bool):
@@ -204,10 +216,10 @@ def configs(cfg: Config, action_size: int, episode_length: int, image_size: int 
 class Parts:
     """ELVIS's own modules and configs (for benchmarks and probes; the loop never reads them)."""
 
-    nets: ac.Nets
+    nets: actor_critic.Nets
     wm_cfg: WorldModelConfig
-    ac_cfg: ac.ActorCriticConfig
-    plan_cfg: mppi.PlannerConfig
+    ac_cfg: actor_critic.ActorCriticConfig
+    plan_cfg: planner.PlannerConfig
 
 
 def build(cfg: Config, task) -> Agent:

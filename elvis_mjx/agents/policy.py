@@ -15,8 +15,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from elvis_mjx.model import actor_critic as ac
-from elvis_mjx.model import planner as mppi
+from elvis_mjx.model import actor_critic, planner
 from elvis_mjx.model.rssm import Belief, WorldModel, features, imagine_actions, initial_belief, where_rows
 
 
@@ -25,12 +24,12 @@ class ActState(struct.PyTreeNode):
 
     belief: Belief
     prev_action: jax.Array
-    planner: mppi.PlannerState
+    planner: planner.PlannerState
 
 
-def init_act_state(nets: ac.Nets, plan_cfg: mppi.PlannerConfig, num_envs: int) -> ActState:
+def init_act_state(nets: actor_critic.Nets, plan_cfg: planner.PlannerConfig, num_envs: int) -> ActState:
     a = nets.wm_cfg.action_size
-    pstate = mppi.PlannerState.create(plan_cfg, a)
+    pstate = planner.PlannerState.create(plan_cfg, a)
     return ActState(
         belief=initial_belief(nets.wm_cfg, (num_envs,)),
         prev_action=jnp.zeros((num_envs, a)),
@@ -39,9 +38,9 @@ def init_act_state(nets: ac.Nets, plan_cfg: mppi.PlannerConfig, num_envs: int) -
 
 
 def make_world_model_score(
-    nets: ac.Nets,
+    nets: actor_critic.Nets,
     params,
-    norms: ac.ACNorms,
+    norms: actor_critic.ACNorms,
     belief: Belief,
     key,
     bonus: float = 0.0,
@@ -60,7 +59,7 @@ def make_world_model_score(
         n, h = actions.shape[:2]
         start = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), belief)
         traj = imagine_actions(nets.wm, params["wm"], start, jnp.swapaxes(actions, 0, 1), key, mode=mode)
-        imag = ac.imagined_return(nets, params, features(traj), norms.lam)
+        imag = actor_critic.imagined_return(nets, params, features(traj), norms.lam)
         ret, norm = imag.ret, imag.norm
         if bonus:
             ret = ret.at[0].add(bonus * jnp.sum((depth ** jnp.arange(h))[:, None] * norm[:h], 0))
@@ -69,7 +68,7 @@ def make_world_model_score(
     return score
 
 
-def actor_prior(nets: ac.Nets, params, belief: Belief, horizon: int, key, num: int = 0, mode: bool = True):
+def actor_prior(nets: actor_critic.Nets, params, belief: Belief, horizon: int, key, num: int = 0, mode: bool = True):
     """The actor's H-step proposal from `belief`: its mean sequence [H, A] along the imagined rollout
     and `num` sampled sequences [num, H, A] (policy candidates for the planner), on the latents' mode
     or (`mode` false) on sampled latents."""
@@ -78,7 +77,7 @@ def actor_prior(nets: ac.Nets, params, belief: Belief, horizon: int, key, num: i
         def step(carry, kk):
             bb = carry
             mean, std = nets.actor.apply(params["actor"], features(bb))
-            a = ac.sample_action(mean, std, kk).action if sample else mean
+            a = actor_critic.sample_action(mean, std, kk).action if sample else mean
             return nets.wm.apply(params["wm"], bb, a, kk, mode, method=WorldModel.img_step), a
 
         _, acts = jax.lax.scan(step, b, jax.random.split(k, horizon), unroll=nets.wm_cfg.unroll)
@@ -93,16 +92,16 @@ def actor_prior(nets: ac.Nets, params, belief: Belief, horizon: int, key, num: i
 
 
 def plan_one(
-    nets: ac.Nets,
-    plan_cfg: mppi.PlannerConfig,
+    nets: actor_critic.Nets,
+    plan_cfg: planner.PlannerConfig,
     params,
-    norms: ac.ACNorms,
+    norms: actor_critic.ACNorms,
     belief: Belief,
     pstate,
     key,
     stochastic: bool,
     explore_std: float,
-) -> mppi.PlanResult:
+) -> planner.PlanResult:
     """GMM-MPPI for one env from its posterior belief: the actor's prior (its mean sequence and, when
     `policy_samples_max`, its sampled candidates) scored by the world model's λ-return."""
     n_pol = plan_cfg.policy_samples_max
@@ -118,15 +117,15 @@ def plan_one(
         pol = jnp.concatenate([pol, pad], 1)
     bonus = plan_cfg.uncertainty_bonus if stochastic else 0.0
     score = make_world_model_score(nets, params, norms, belief, k_score, bonus, plan_cfg.bonus_depth, mode)
-    return mppi.plan(score, pstate, prior, k_p, plan_cfg, policy_samples=pol, explore_std=explore_std)
+    return planner.plan(score, pstate, prior, k_p, plan_cfg, policy_samples=pol, explore_std=explore_std)
 
 
 def act(
-    nets: ac.Nets,
-    plan_cfg: mppi.PlannerConfig,
+    nets: actor_critic.Nets,
+    plan_cfg: planner.PlannerConfig,
     use_planner: bool,
     params,
-    norms: ac.ACNorms,
+    norms: actor_critic.ACNorms,
     state: ActState,
     obs,
     is_first,
@@ -148,11 +147,11 @@ def act(
     if not use_planner:
         mean, std = nets.actor.apply(params["actor"], features(post))
         if stochastic:
-            action = jax.vmap(lambda m, s, k: ac.sample_action(m, s, k).action)(mean, std, keys)
+            action = jax.vmap(lambda m, s, k: actor_critic.sample_action(m, s, k).action)(mean, std, keys)
         else:
             action = mean
         return action, ActState(post, action, state.planner), {}
-    pstate = where_rows(keep, state.planner, mppi.PlannerState.create(plan_cfg, nets.wm_cfg.action_size))
+    pstate = where_rows(keep, state.planner, planner.PlannerState.create(plan_cfg, nets.wm_cfg.action_size))
     one = lambda b, ps, k: plan_one(nets, plan_cfg, params, norms, b, ps, k, stochastic, explore_std)  # noqa: E731
     result = jax.vmap(one)(post, pstate, keys)
     info = {
@@ -163,4 +162,4 @@ def act(
         "top_samples": result.top_samples,
         "top_scores": result.top_scores,
     }
-    return result.action, ActState(post, result.action, jax.vmap(mppi.next_state)(result)), info
+    return result.action, ActState(post, result.action, jax.vmap(planner.next_state)(result)), info

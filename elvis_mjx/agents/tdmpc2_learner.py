@@ -39,9 +39,9 @@ from flax import struct
 
 from elvis_mjx.agents.base import Agent, AgentState, guarded_step, nonfinite_parts
 from elvis_mjx.config.sections import TDMPC2Config, episode_discount
-from elvis_mjx.model import returns as rets
+from elvis_mjx.model import returns
 from elvis_mjx.model.networks import TwoHot, ensemble
-from elvis_mjx.replay import Step
+from elvis_mjx.replay_buffer import Step
 
 if TYPE_CHECKING:  # the run's config nests this module's TDMPC2Config
     from elvis_mjx.config import Config
@@ -232,14 +232,14 @@ def model_loss(model: Model, params, target_q, batch: Window, key, cfg: TDMPC2Co
     return loss, (metrics, jax.lax.stop_gradient(zs))
 
 
-def policy_loss(model: Model, policy_params, params, zs, valid, scale: rets.NormState, key, cfg: TDMPC2Config):
+def policy_loss(model: Model, policy_params, params, zs, valid, scale: returns.NormState, key, cfg: TDMPC2Config):
     """-(Q_avg / scale + entropy_coef * entropy), ρ^t-weighted; zs [H, B, L]. Returns (loss, (metrics, scale))."""
     two_hot = TwoHot(cfg.num_bins, cfg.vmax)
     k_pi, k_q = jax.random.split(key)
     p = {"params": {**params["params"], "policy": policy_params}}
     a, entropy = model.apply(p, zs, k_pi, method=Model.pi)
     q = jnp.mean(_two_random_heads(model.apply(jax.lax.stop_gradient(params), zs, a, method=Model.q), two_hot, k_q), 0)
-    scale = rets.update_norm(scale, q[0])
+    scale = returns.update_norm(scale, q[0])
     s = jax.lax.stop_gradient(jnp.maximum(scale.high - scale.low, 1.0))
     w = (cfg.rho ** jnp.arange(zs.shape[0]))[:, None] * valid
     loss = -jnp.mean(jnp.sum(w * (cfg.entropy_coef * entropy + q / s), 0)) / zs.shape[0]
@@ -365,7 +365,9 @@ def make_update(model: Model, optim, pi_optim, cfg: TDMPC2Config) -> Callable:
     (encoder, dynamics, reward, Q heads) on its loss, then the policy on the model's latents, the
     target Q heads' EMA; no latents to store."""
 
-    def update(state: AgentState[rets.NormState], batch: Step, key) -> tuple[AgentState[rets.NormState], dict, None]:
+    def update(
+        state: AgentState[returns.NormState], batch: Step, key
+    ) -> tuple[AgentState[returns.NormState], dict, None]:
         k_m, k_p = jax.random.split(key)
         w = windows(batch, cfg)
         params = state.params
@@ -401,7 +403,7 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
     model = Model(cfg)
     optim, pi_optim = make_optims(cfg)
 
-    def init(key) -> AgentState[rets.NormState]:
+    def init(key) -> AgentState[returns.NormState]:
         k_p, k_pi = jax.random.split(key)
         obs = jnp.zeros((1, 64, 64, 3 * cfg.frames), jnp.uint8)
         params = model.init(k_p, obs, jnp.zeros((1, cfg.action_size)), k_pi, method=Model.init_all)
@@ -412,7 +414,7 @@ def make_tdmpc2(cfg: TDMPC2Config) -> TDMPC2Agent:
             "target_q": jax.tree.map(jnp.copy, params["params"]["qs"]),
         }
         opt = {"model": optim.init(model_params), "policy": pi_optim.init(all_params["policy"])}
-        return AgentState(all_params, opt, rets.NormState.create(), jnp.int32(0), jnp.int32(0))
+        return AgentState(all_params, opt, returns.NormState.create(), jnp.int32(0), jnp.int32(0))
 
     def init_act_state(num_envs: int) -> TDMPC2ActState:
         return TDMPC2ActState(

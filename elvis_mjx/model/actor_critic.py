@@ -21,7 +21,7 @@ from flax import linen as nn
 from flax import struct
 
 from elvis_mjx.config.sections import ActorCriticConfig, WorldModelConfig
-from elvis_mjx.model import returns as rets
+from elvis_mjx.model import returns
 from elvis_mjx.model.networks import MLP, TwoHot, ensemble
 from elvis_mjx.model.rssm import Belief, WorldModel, features
 
@@ -94,12 +94,12 @@ def sample_action(mean, std, key) -> ActorSample:
 class ACNorms(struct.PyTreeNode):
     """Running statistics carried with the agent: the λ gate's scales and the return scale S."""
 
-    lam: rets.LambdaScales
-    ret: rets.RunningScale
+    lam: returns.LambdaScales
+    ret: returns.RunningScale
 
     @classmethod
     def create(cls):
-        return cls(rets.LambdaScales.create(), rets.RunningScale.create())
+        return cls(returns.LambdaScales.create(), returns.RunningScale.create())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,7 +145,7 @@ class ImaginedReturn(struct.PyTreeNode):
     norm: jax.Array
 
 
-def imagined_return(nets: Nets, params, feats, lam_scales: rets.LambdaScales) -> ImaginedReturn:
+def imagined_return(nets: Nets, params, feats, lam_scales: returns.LambdaScales) -> ImaginedReturn:
     """The shared return along imagined features [T, ...] (T = H + 1 states s_0..s_H).
 
     rewards r_t = reward head at s_{t+1}, discount γ·cont(s_{t+1}), values μ_t = the mean of the
@@ -160,17 +160,17 @@ def imagined_return(nets: Nets, params, feats, lam_scales: rets.LambdaScales) ->
     last = lambda x: jnp.moveaxis(x, 0, -1)
     values_ens_l = jnp.moveaxis(values_ens, 1, -1)
     if c.lambda_mode == "ucb":
-        lambdas, norm = rets.ucb_lambdas(
+        lambdas, norm = returns.ucb_lambdas(
             values_ens_l, c.ucb_beta, c.lambda_min, c.lambda_max, lam_scales, c.lambda_schedule
         )
     else:
         norm = jnp.zeros_like(values_ens_l[0])
-        lambdas = rets.fixed_lambdas(values_ens_l[0], c.lambda_fixed)
+        lambdas = returns.fixed_lambdas(values_ens_l[0], c.lambda_fixed)
     mu = values_ens_l.mean(0)
     # Index t: r_t and γ_t describe the step s_t -> s_{t+1}.
     r_next = jnp.concatenate([last(reward)[..., 1:], jnp.zeros_like(mu[..., :1])], -1)
     g_next = c.discount * jnp.concatenate([last(cont)[..., 1:], jnp.ones_like(mu[..., :1])], -1)
-    ret = rets.lambda_return(r_next, mu, lambdas, g_next)
+    ret = returns.lambda_return(r_next, mu, lambdas, g_next)
     # Weight of each imagined state: probability that the episode is still running.
     weight = jnp.cumprod(jnp.concatenate([jnp.ones_like(mu[..., :1]), g_next[..., :-1] / c.discount], -1), -1)
     first = lambda x: jnp.moveaxis(x, -1, 0)
@@ -224,7 +224,7 @@ class ActorLossAux(struct.PyTreeNode):
     feats: jax.Array
     ret: jax.Array
     weight: jax.Array
-    ret_scale: rets.RunningScale
+    ret_scale: returns.RunningScale
     metrics: dict[str, jax.Array]
 
 
@@ -246,7 +246,7 @@ def actor_loss(nets: Nets, actor_params, params, start: Belief, norms: ACNorms, 
     with jax.named_scope("lambda_return"):
         imag = imagined_return(nets, roll_params, feats, norms.lam)
     ret, mu, weight = imag.ret, imag.mu, imag.weight
-    ret_scale = rets.update_scale(norms.ret, ret[0], c.return_norm_rate)
+    ret_scale = returns.update_scale(norms.ret, ret[0], c.return_norm_rate)
     den = sg(jnp.maximum(ret_scale.value, 1.0))
     adv = (ret - sg(mu[:-1])) / den
     w = step_weights(c.rho, c.horizon) * weight[:-1]
@@ -307,7 +307,7 @@ def replay_return(reward, cont, is_first, boot, discount: float, lam: float):
     g_next = discount * jnp.concatenate([cont[:, 1:], jnp.ones_like(cont[:, :1])], 1)
     lam_next = lam * (1.0 - jnp.concatenate([last[:, 1:], jnp.zeros_like(last[:, :1])], 1))
     # The row before a last one bootstraps from the last one's boot in full (λ' = 0 there).
-    ret = rets.lambda_return(r_next, boot, lam_next, g_next)
+    ret = returns.lambda_return(r_next, boot, lam_next, g_next)
     return ret[:, :-1], 1.0 - last[:, :-1]
 
 

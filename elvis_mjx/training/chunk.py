@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from elvis_mjx import replay as buffer
+from elvis_mjx import replay_buffer
 from elvis_mjx.agents.base import Agent, AgentState
 from elvis_mjx.config import Config
 from elvis_mjx.training.updates import Updates
@@ -25,7 +25,7 @@ class TrainCarry(struct.PyTreeNode):
 
     env: EnvState  # [B]
     act: Any  # [B] the agent's acting state (agent.init_act_state)
-    replay: buffer.Replay
+    replay: replay_buffer.Replay
     agent: AgentState
     key: jax.Array
     env_steps: jax.Array  # int32 [] agent steps summed over envs
@@ -72,7 +72,7 @@ class SeedStep(struct.PyTreeNode):
 
     env: EnvState
     act: Any
-    replay: buffer.Replay
+    replay: replay_buffer.Replay
     agent: AgentState
     key: jax.Array
 
@@ -101,8 +101,8 @@ def make_add_row(agent: Agent) -> Callable:
     """add_row(env_state, act_state, replay) -> replay with the loop step's row for every env."""
     stored = agent.latent is not None  # the replay keeps the belief before each obs
 
-    def add_row(e: EnvState, act, replay: buffer.Replay) -> buffer.Replay:
-        row = buffer.Step(
+    def add_row(e: EnvState, act, replay: replay_buffer.Replay) -> replay_buffer.Replay:
+        row = replay_buffer.Step(
             obs=e.obs,
             action=jnp.where(e.first[:, None], 0.0, act.prev_action),
             reward=e.reward,
@@ -111,7 +111,7 @@ def make_add_row(agent: Agent) -> Callable:
             belief_deter=act.belief.deter if stored else None,
             belief_stoch=jnp.argmax(act.belief.stoch, -1) if stored else None,
         )
-        return buffer.add(replay, row)
+        return replay_buffer.add(replay, row)
 
     return add_row
 
@@ -193,8 +193,8 @@ def make_chunk(
     add_row, summarize = make_add_row(agent), make_summarize(updates)
     seed_step = make_seed_step(cfg, agent, env, updates, host_updates)
 
-    def schedule(carry: TrainCarry, replay: buffer.Replay) -> Schedule:
-        size = per_seed(buffer.size)(replay)
+    def schedule(carry: TrainCarry, replay: replay_buffer.Replay) -> Schedule:
+        size = per_seed(replay_buffer.size)(replay)
         size = size[0] if cfg.seeds > 1 else size  # the same for every seed
         # Random acting goes on until the pretraining has run (between chunks: make_run_chunk).
         seed_phase = (carry.env_steps < cfg.train.seed_steps) | ~carry.pretrained

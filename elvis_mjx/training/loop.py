@@ -28,8 +28,7 @@ import jax.numpy as jnp
 from jax.sharding import Mesh
 
 import tasks
-from elvis_mjx import agents
-from elvis_mjx import replay as buffer
+from elvis_mjx import agents, replay_buffer
 from elvis_mjx.agents.base import Agent
 from elvis_mjx.config import Config
 from elvis_mjx.io.rollout import check_seed_index, make_evaluate, make_random_return
@@ -106,8 +105,8 @@ def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
     placement = cfg.train.update_placement
     host_updates = placement == "host" or (placement == "auto" and devices[0].platform == "cpu")
     layout = (cfg.num_envs, task.observation_shape, task.action_size, agent.latent)  # of the replay
-    new_replay = lambda capacity: buffer.create(capacity, *layout)
-    nbytes = buffer.check_fits(cfg.train.replay_capacity, *layout, seeds=cfg.seeds)
+    new_replay = lambda capacity: replay_buffer.create(capacity, *layout)
+    nbytes = replay_buffer.check_fits(cfg.train.replay_capacity, *layout, seeds=cfg.seeds)
     replay_like = jax.eval_shape(lambda: new_replay(cfg.train.replay_capacity))
     updates = make_updates(cfg.train, agent, replay_like, mesh)
 

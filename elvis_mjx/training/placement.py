@@ -16,7 +16,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as PS
 
-from elvis_mjx import replay as buffer
+from elvis_mjx import replay_buffer
 
 
 def seed_axis(seeds: int) -> Callable:
@@ -62,7 +62,7 @@ def make_shard(mesh: Mesh, seed_axis: bool = False) -> Callable:
         shardings = type(carry)(
             env=_env_sharding(mesh, carry.env, s),
             act=_env_sharding(mesh, carry.act, s),
-            replay=buffer.Replay(data=_env_sharding(mesh, carry.replay.data, 1 + s), pos=rep),
+            replay=replay_buffer.Replay(data=_env_sharding(mesh, carry.replay.data, 1 + s), pos=rep),
             agent=jax.tree.map(lambda _: rep, carry.agent),
             key=rep,
             env_steps=rep,

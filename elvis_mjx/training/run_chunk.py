@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from elvis_mjx import replay as buffer
+from elvis_mjx import replay_buffer
 from elvis_mjx.agents.base import Agent
 from elvis_mjx.config import Config
 from elvis_mjx.training.chunk import TrainCarry
@@ -51,7 +51,7 @@ def make_pretrain(
     phase_jit = jax.jit(
         per_seed(lambda st, rb, k: updates.phase(st, rb, k, n, agent.pretrain)[:2]), donate_argnums=(0, 1)
     )
-    replay_size = jax.jit(per_seed(buffer.size))
+    replay_size = jax.jit(per_seed(replay_buffer.size))
 
     def pretrain(carry: TrainCarry) -> tuple[TrainCarry, int]:
         if bool(carry.pretrained) or int(carry.env_steps) < cfg.train.seed_steps:

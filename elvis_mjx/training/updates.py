@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 from jax.sharding import Mesh
 
-from elvis_mjx import replay as buffer
+from elvis_mjx import replay_buffer
 from elvis_mjx.agents.base import Agent
 from elvis_mjx.config.sections import TrainConfig
 from elvis_mjx.shapes import expect
@@ -40,7 +40,7 @@ def _zeros(names) -> dict[str, jax.Array]:
     return {k: jnp.float32(0.0) for k in names}
 
 
-def make_updates(cfg: TrainConfig, agent: Agent, replay_like: buffer.Replay, mesh: Mesh) -> Updates:
+def make_updates(cfg: TrainConfig, agent: Agent, replay_like: replay_buffer.Replay, mesh: Mesh) -> Updates:
     """`replay_like`: the run's replay or its shapes (`jax.eval_shape`), to name the metrics; `mesh`:
     the run's (a probe off the mesh would trace the update a second time)."""
 
@@ -51,15 +51,15 @@ def make_updates(cfg: TrainConfig, agent: Agent, replay_like: buffer.Replay, mes
     def update_once(agent_state, replay, key, fn):
         """With stored latents, the update's posteriors go back into the rows it replayed."""
         k_s, k_u = jax.random.split(key)
-        t, env_idx = buffer.sample_index(replay, k_s, agent.batch_size, agent.seq_len)
-        batch = buffer.gather(replay, t, env_idx)
+        t, env_idx = replay_buffer.sample_index(replay, k_s, agent.batch_size, agent.seq_len)
+        batch = replay_buffer.gather(replay, t, env_idx)
         expect("batch.reward", batch.reward, (agent.batch_size, agent.seq_len))  # the agent's own sizes
         agent_state, metrics, posts = fn(agent_state, batch, k_u)
         if agent.latent is not None:
             expect("posteriors.deter", posts.deter, (agent.seq_len, agent.batch_size, agent.latent[0]))
             to_batch = lambda x: jnp.swapaxes(x, 0, 1)  # [T, B, ...] -> [B, T, ...]
             stoch_idx = jnp.argmax(posts.stoch, -1)
-            replay = buffer.write_latents(replay, t, env_idx, to_batch(posts.deter), to_batch(stoch_idx))
+            replay = replay_buffer.write_latents(replay, t, env_idx, to_batch(posts.deter), to_batch(stoch_idx))
         return agent_state, replay, metrics
 
     def once(agent_state, replay, key, fn=None):
