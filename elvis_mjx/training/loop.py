@@ -98,7 +98,7 @@ def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
     if task.config.obs_type != "pixels":
         raise ValueError("training needs pixel observations")
     mesh = make_mesh(list(devices), cfg.num_envs)
-    per_seed, shard = seed_axis(cfg.seeds), make_shard(mesh, seed_axis=cfg.seeds > 1)
+    per_seed, shard = seed_axis(cfg.seeds), make_shard(mesh, cfg.seeds)
     env = BatchedEnv(task, cfg.num_envs)
     eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
     agent = agents.make(cfg, task)

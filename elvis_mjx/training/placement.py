@@ -52,10 +52,10 @@ def _env_sharding(mesh: Mesh, tree, axis: int):
     return jax.tree.map(spec, tree)
 
 
-def make_shard(mesh: Mesh, seed_axis: bool = False) -> Callable:
+def make_shard(mesh: Mesh, seeds: int = 1) -> Callable:
     """shard(carry) -> the loop.TrainCarry placed on `mesh` (env axes split, the rest replicated);
-    with `seed_axis` every per-seed leaf has a leading seed axis, so the env axis comes one later."""
-    s = int(seed_axis)
+    with `seeds` > 1 every per-seed leaf has a leading seed axis, so the env axis comes one later."""
+    s = int(seeds > 1)
 
     def shard(carry):
         rep = NamedSharding(mesh, PS())
