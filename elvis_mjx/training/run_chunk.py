@@ -22,7 +22,7 @@ from elvis_mjx.training.chunk import TrainCarry
 from elvis_mjx.training.updates import Updates
 
 
-def make_host_loop(seeds: int, per_seed: Callable) -> Callable:
+def make_host_loop(per_seed: Callable) -> Callable:
     """host_loop(once_jit, agent_state, replay, key, fold, n) -> (agent_state, replay, [metrics]):
     n top-level calls of a jitted update, with the keys split(fold_in(key, fold), n) (each seed's
     own in a multi-seed run); eager, since n changes from call to call."""
@@ -32,7 +32,7 @@ def make_host_loop(seeds: int, per_seed: Callable) -> Callable:
         keys = per_seed(split)(key)  # [n, 2] / [seeds, n, 2]
         metrics = []
         for i in range(n):
-            agent_state, replay, m = once_jit(agent_state, replay, keys[:, i] if seeds > 1 else keys[i])
+            agent_state, replay, m = once_jit(agent_state, replay, keys[..., i, :])
             metrics.append(m)
         return agent_state, replay, metrics
 
@@ -77,7 +77,7 @@ def make_run_chunk(
     chunk (donating its carry), then, with host updates, the update phases that fell due in it as
     top-level jitted updates. Summary values are floats, or lists of one float per seed in a
     multi-seed run."""
-    host_loop = make_host_loop(cfg.seeds, per_seed)
+    host_loop = make_host_loop(per_seed)
     pretrain = make_pretrain(cfg, agent, updates, host_updates, per_seed, host_loop)
     chunk_jit = jax.jit(chunk, donate_argnums=0)
     update_jit = jax.jit(per_seed(updates.once), donate_argnums=(0, 1))

@@ -26,13 +26,14 @@ from elvis_mjx.training.placement import abstract_on
 class Updates:
     """The agent's updates on replay samples. once(state, replay, key, fn=agent.update) -> (state,
     replay, metrics); phase(state, replay, key, n=updates_per_train, fn) runs n of them in a scan
-    and returns the last one's metrics; names: the metric names every update returns; zeros() ->
-    the metrics of a phase that runs no update."""
+    and returns the last one's metrics; names: the metric names every update returns."""
 
     once: Callable
     phase: Callable
     names: tuple[str, ...]
-    zeros: Callable
+
+    def zeros(self) -> dict[str, jax.Array]:
+        return _zeros(self.names)
 
 
 def _zeros(names) -> dict[str, jax.Array]:
@@ -81,4 +82,4 @@ def make_updates(cfg: TrainConfig, agent: Agent, replay_like: replay_buffer.Repl
         (agent_state, replay), metrics = jax.lax.scan(one, (agent_state, replay), jax.random.split(key, n))
         return agent_state, replay, jax.tree.map(lambda x: x[-1], metrics)
 
-    return Updates(once, phase, names, zeros=lambda: _zeros(names))
+    return Updates(once, phase, names)
