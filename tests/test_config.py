@@ -83,8 +83,8 @@ def test_a_run_that_names_a_retired_setting_reads_at_its_value_and_not_at_anothe
     tree["planner"]["reuse_policy_scores"] = False
     with pytest.raises(ValueError, match="planner.reuse_policy_scores is retired"):
         conf.Config.from_json(json.dumps(tree))
-    for run in pathlib.Path(__file__).resolve().parents[1].glob("results/*/*/"):
-        conf.Config.of_run(run)  # every committed run still reads
+    for run in pathlib.Path(__file__).resolve().parents[1].glob("results/**/config.json"):
+        conf.Config.of_run(run.parent)  # every committed run still reads, at any depth (dmc100k's)
 
 
 def test_help_text_comes_from_the_field_docstring_or_comment():
