@@ -1,4 +1,6 @@
-"""The decoder's upsampling layer against flax's transposed convolution, which it replaces."""
+"""The networks' own layers against what they stand for: the decoder's upsampling layer against
+flax's transposed convolution, the matrix-product convolution against flax's, the block GRU against a
+loop over its blocks."""
 
 from __future__ import annotations
 
@@ -8,7 +10,7 @@ import numpy as np
 import pytest
 from flax import linen as nn
 
-from elvis_mjx.model.networks import Decoder, UpConv
+from elvis_mjx.model.networks import Conv, Decoder, Encoder, LayerNormGRU, UpConv
 
 
 class TransposedDecoder(nn.Module):
@@ -80,3 +82,80 @@ def test_decoder_has_the_transposed_decoders_parameters_and_function():
         want, got = ref.apply(p_ref, feat), new.apply(p_new, feat)
     assert got.shape == (2, 3, 32, 32, 3)
     np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "kernel, stride, padding, side", [(4, 2, "SAME", 16), (4, 2, "SAME", 15), (3, 1, "SAME", 7), (5, 2, "VALID", 13)]
+)
+def test_matmul_convolution_is_flax_conv_forward_and_gradients(kernel, stride, padding, side):
+    """Conv in either form is nn.Conv: the same parameters, outputs and gradients."""
+    x = jax.random.normal(jax.random.PRNGKey(side), (2, side, side, 3))
+    ref = nn.Conv(5, (kernel, kernel), strides=stride, padding=padding)
+    params = ref.init(jax.random.PRNGKey(1), x)
+    params = {"params": {**params["params"], "bias": jax.random.normal(jax.random.PRNGKey(2), (5,))}}
+    with jax.default_matmul_precision("highest"):
+        want = ref.apply(params, x)
+        cot = jax.random.normal(jax.random.PRNGKey(3), want.shape)
+        g_want = _grads(ref.apply, x, params, cot)
+        for form in ("xla", "matmul"):
+            new = Conv(5, kernel, stride, padding, form=form)
+            assert jax.tree.map(jnp.shape, new.init(jax.random.PRNGKey(1), x)) == jax.tree.map(jnp.shape, params)
+            got, g_got = new.apply(params, x), _grads(new.apply, x, params, cot)
+            np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-5, atol=1e-5)
+            for a, b in zip(jax.tree.leaves(g_got), jax.tree.leaves(g_want), strict=True):
+                np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-4)
+
+
+def _group_counts(fn, *args) -> list[int]:
+    text = jax.jit(fn).lower(*args).as_text()
+    return [
+        int(line.split("feature_group_count = ")[1].split()[0])
+        for line in text.splitlines()
+        if "feature_group_count" in line
+    ]
+
+
+def test_per_seed_kernels_stay_dense_in_the_matmul_form():
+    """vmapped over per-seed kernels, the gradient of the encoder and decoder holds no grouped
+    convolution in the matmul form (no convolution at all); XLA's form becomes grouped ones, so the
+    check can fail."""
+    obs = jnp.zeros((3, 32, 32, 3), jnp.uint8)
+    for form, grouped in (("matmul", False), ("xla", True)):
+        enc, dec = Encoder(4, conv=form), Decoder(4, 32, conv=form)
+        keys = jax.random.split(jax.random.PRNGKey(0), 2)
+        p_enc = jax.vmap(lambda k, e=enc: e.init(k, obs))(keys)
+        feat = enc.apply(jax.tree.map(lambda x: x[0], p_enc), obs)
+        p_dec = jax.vmap(lambda k, d=dec, f=feat: d.init(k, f))(keys)
+
+        def loss(pe, pd, e=enc, d=dec):
+            return jnp.sum(d.apply(pd, e.apply(pe, obs)) ** 2)
+
+        counts = _group_counts(jax.vmap(jax.grad(loss, (0, 1))), p_enc, p_dec)
+        assert any(c > 1 for c in counts) == grouped, (form, counts)
+
+
+def test_block_gru_is_a_loop_over_its_blocks():
+    """LayerNormGRU with blocks: each block's parts from [input, its own memory] by its own kernel,
+    one LayerNorm over all parts, then each block's (reset, candidate, update) gates (numpy)."""
+    size, blocks, n_in = 12, 3, 5
+    x = jax.random.normal(jax.random.PRNGKey(0), (4, n_in))
+    h = jax.random.normal(jax.random.PRNGKey(1), (4, size))
+    gru = LayerNormGRU(size, blocks=blocks)
+    params = gru.init(jax.random.PRNGKey(2), x, h)
+    kernel = np.asarray(params["params"]["kernel"], np.float64)
+    assert kernel.shape == (blocks, n_in + size // blocks, 3 * size // blocks)
+    with jax.default_matmul_precision("highest"):
+        got = np.asarray(gru.apply(params, x, h))
+    xs, hs, d = np.asarray(x, np.float64), np.asarray(h, np.float64), size // blocks
+    parts = np.concatenate([np.concatenate([xs, hs[:, b * d : (b + 1) * d]], 1) @ kernel[b] for b in range(blocks)], 1)
+    parts = (parts - parts.mean(1, keepdims=True)) / np.sqrt(parts.var(1, keepdims=True) + 1e-6)
+    sig = lambda v: 1 / (1 + np.exp(-v))
+    want = np.zeros_like(hs)
+    for b in range(blocks):
+        reset, cand, update = (parts[:, (3 * b + i) * d : (3 * b + i + 1) * d] for i in range(3))
+        cand, update = np.tanh(sig(reset) * cand), sig(update - 1)
+        want[:, b * d : (b + 1) * d] = update * cand + (1 - update) * hs[:, b * d : (b + 1) * d]
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
+    # One block is the dense GRU: today's parameters (a Dense kernel over [input, memory]).
+    dense = LayerNormGRU(size).init(jax.random.PRNGKey(2), x, h)
+    assert jax.tree.map(jnp.shape, dense)["params"]["Dense_0"]["kernel"] == (n_in + size, 3 * size)

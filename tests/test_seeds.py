@@ -149,3 +149,25 @@ def test_a_multi_seed_run_resumes_logs_evaluates_and_exports(tmp_path, capsys):
     assert "--seed-index 2: the run has seeds 0 to 1" in capsys.readouterr().err
     assert export.main([str(ref), str(tmp_path / "p.policy"), "--seed-index=1"]) == 0
     assert "--seed-index 1" not in capsys.readouterr().err
+
+
+def test_a_multi_seed_run_holds_no_grouped_convolution():
+    """--seeds 2: the chunk (acting encodes frames) and the update (encoder and decoder, forward and
+    backward) hold no grouped convolution: per-seed kernels run as batched matrix products
+    (wm.conv auto; tests/test_networks.py shows XLA's form would group them)."""
+    from elvis_mjx.training.loop import make_trainer
+
+    multi = make_trainer(_cfg(*LATE, f"--seeds={SEEDS}"))
+    assert multi.agent.parts.wm_cfg.conv == "matmul"
+    carry = jax.eval_shape(multi.init, multi.seed_keys(0))
+    texts = [
+        jax.jit(multi.chunk).lower(carry).as_text(),
+        jax.jit(multi.per_seed(multi.update)).lower(carry.agent, carry.replay, carry.key).as_text(),
+    ]
+    groups = [
+        int(line.split("feature_group_count = ")[1].split()[0])
+        for t in texts
+        for line in t.splitlines()
+        if "feature_group_count" in line
+    ]
+    assert all(g == 1 for g in groups), groups

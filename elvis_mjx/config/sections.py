@@ -16,6 +16,7 @@ import dataclasses
 from typing import ClassVar
 
 OPTIMIZERS = ("adam", "laprop")  # elvis_mjx.model.optim's
+CONV_FORMS = ("auto", "xla", "matmul")  # elvis_mjx.model.networks.conv2d's, and auto
 
 
 def _check_optimiser(section) -> None:
@@ -94,6 +95,9 @@ class WorldModelConfig:
     action_size: int = 1
     image_size: int = 64
     deter: int = 512  # GRU memory size D
+    blocks: int = 1
+    """blocks of the GRU: its memory in this many equal parts, each updated from its own part and the
+    shared input (block-diagonal recurrent weights, DreamerV3's blockgru; 1 = one dense GRU)"""
     stoch: int = 32  # categorical latents S
     classes: int = 32  # classes per latent C
     hidden: int = 512  # MLP width
@@ -105,6 +109,10 @@ class WorldModelConfig:
     dyn_scale: float = 1.0  # weight of the dynamics KL(sg(post) || prior) (reference 1.0; DreamerV3 0.5)
     rep_scale: float = 0.1  # weight of the representation KL(post || sg(prior))
     dtype: str = "float32"  # compute dtype: float32 | bfloat16 (params stay float32)
+    conv: str = "auto"
+    """how the encoder's and decoder's convolutions run: xla (XLA's convolution) | matmul (one matrix
+    product over gathered patches: per-seed weights stay dense kernels where XLA's convolution becomes
+    a grouped one) | auto (matmul in a multi-seed run, xla in a lone one)"""
     unroll: int = 1
     """time steps per loop iteration in the world model's scans (filtering, imagination, the actor's
     proposals): the same numbers with fewer, larger loop bodies (a GPU latency lever)"""
@@ -118,9 +126,13 @@ class WorldModelConfig:
         _check_optimiser(self)
         if self.dtype not in ("float32", "bfloat16"):
             raise ValueError(f"dtype must be float32 or bfloat16, got {self.dtype!r}")
-        for name in ("num_bins", "unroll"):
+        for name in ("num_bins", "unroll", "blocks"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.deter % self.blocks:
+            raise ValueError(f"deter ({self.deter}) must be a multiple of blocks ({self.blocks})")
+        if self.conv not in CONV_FORMS:
+            raise ValueError(f"conv must be one of {', '.join(CONV_FORMS)}, got {self.conv!r}")
         if self.image_size < 16 or self.image_size % 16:
             # The encoder halves the image 4 times and the decoder grows it back from image_size / 16.
             raise ValueError(f"the world model needs an image size that is a multiple of 16, got {self.image_size}")

@@ -84,25 +84,65 @@ def ensemble(module: type[nn.Module], size: int):
     )
 
 
+def conv2d(x, kernel, stride: int, padding: str, form: str):
+    """NHWC x [N, H, W, C] with an HWIO kernel [k, k, C, F]: the same function as one matrix product
+    over the input's k x k patches, gathered by strided slices (form "matmul"), or XLA's convolution
+    (any other form: "xla", and "auto" outside a run, i.e. a lone model). Why the first: under vmap
+    with per-seed kernels (a multi-seed run) XLA's convolution becomes a grouped one
+    (feature_group_count = seeds), which GPUs run slowly, where the matrix product becomes a batched
+    one (docs/BENCHMARKS.md, "Seeds in one program")."""
+    if form != "matmul":
+        dims = ("NHWC", "HWIO", "NHWC")
+        return jax.lax.conv_general_dilated(x, kernel, (stride, stride), padding, dimension_numbers=dims)
+    k, _, c, f = kernel.shape
+    (lo_h, hi_h), (lo_w, hi_w) = jax.lax.padtype_to_pads(x.shape[1:3], (k, k), (stride, stride), padding)
+    x = jnp.pad(x, ((0, 0), (lo_h, hi_h), (lo_w, hi_w), (0, 0)))
+    out_h, out_w = (x.shape[1] - k) // stride + 1, (x.shape[2] - k) // stride + 1
+    taps = [
+        x[:, dy : dy + (out_h - 1) * stride + 1 : stride, dx : dx + (out_w - 1) * stride + 1 : stride]
+        for dy in range(k)
+        for dx in range(k)
+    ]
+    patches = jnp.stack(taps, -2).reshape(x.shape[0], out_h, out_w, k * k * c)  # (dy, dx, c) as HWIO
+    return jnp.einsum("nhwk,kf->nhwf", patches, kernel.reshape(k * k * c, f))
+
+
+class Conv(nn.Module):
+    """flax's `nn.Conv(features, (k, k), strides, padding)` with square kernels: the same parameters
+    and initial values, computed by `conv2d` in the given form."""
+
+    features: int
+    kernel_size: int
+    strides: int = 1
+    padding: str = "SAME"
+    use_bias: bool = True
+    form: str = "xla"
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        k, c = self.kernel_size, x.shape[-1]
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, k, c, self.features))
+        y = conv2d(x.astype(self.dtype), kernel.astype(self.dtype), self.strides, self.padding, self.form)
+        if self.use_bias:
+            y = y + self.param("bias", nn.initializers.zeros, (self.features,)).astype(self.dtype)
+        return y
+
+
 class Encoder(nn.Module):
     """uint8 [..., S, S, 3] -> float [..., (S/16)^2 * 8 * depth] (4 stride-2 convs, LayerNorm, SiLU; S: 64)."""
 
     depth: int = 32
     dtype: jnp.dtype = jnp.float32
+    conv: str = "xla"  # conv2d's form
 
     @nn.compact
     def __call__(self, obs):
         lead = obs.shape[:-3]
         x = obs.reshape((-1,) + obs.shape[-3:]).astype(self.dtype) / 255.0 - 0.5
-        for mult in (1, 2, 4, 8):
-            x = nn.Conv(
-                self.depth * mult,
-                (4, 4),
-                strides=2,
-                padding="SAME",
-                dtype=self.dtype,
-                use_bias=False,
-            )(x)
+        for i, mult in enumerate((1, 2, 4, 8)):
+            # Named as flax names nn.Conv layers: the parameters of the nn.Conv encoder.
+            x = Conv(self.depth * mult, 4, 2, use_bias=False, form=self.conv, dtype=self.dtype, name=f"Conv_{i}")(x)
             x = nn.LayerNorm(dtype=self.dtype)(x)
             x = nn.silu(x)
         return x.reshape(lead + (-1,)).astype(jnp.float32)
@@ -125,6 +165,7 @@ class UpConv(nn.Module):
     features: int
     use_bias: bool = False
     dtype: jnp.dtype = jnp.float32
+    conv: str = "xla"  # conv2d's form
 
     @nn.compact
     def __call__(self, x):
@@ -133,9 +174,7 @@ class UpConv(nn.Module):
         taps = jnp.pad(kernel, ((0, 1), (0, 1), (0, 0), (0, 0)))
         k = taps[_PHASE_TAPS[:, :, None, None], _PHASE_TAPS[None, None]]  # [dy, ay, dx, ax, c, f]
         k = k.transpose(0, 2, 4, 1, 3, 5).reshape(3, 3, c, 4 * f).astype(self.dtype)
-        z = jax.lax.conv_general_dilated(
-            x.astype(self.dtype), k, (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC")
-        )
+        z = conv2d(x.astype(self.dtype), k, 1, "SAME", self.conv)
         n, h, w, _ = z.shape
         z = z.reshape(n, h, w, 2, 2, f).transpose(0, 1, 3, 2, 4, 5).reshape(n, 2 * h, 2 * w, f)
         if self.use_bias:
@@ -149,6 +188,7 @@ class Decoder(nn.Module):
     depth: int = 32
     image_size: int = 64
     dtype: jnp.dtype = jnp.float32
+    conv: str = "xla"  # conv2d's form
 
     @nn.compact
     def __call__(self, feat):
@@ -161,27 +201,41 @@ class Decoder(nn.Module):
         # Named as flax names ConvTranspose layers, so that parameters and their initial values
         # are those of the transposed-convolution decoder.
         for i, mult in enumerate((4, 2, 1)):
-            x = UpConv(self.depth * mult, dtype=self.dtype, name=f"ConvTranspose_{i}")(x)
+            x = UpConv(self.depth * mult, dtype=self.dtype, conv=self.conv, name=f"ConvTranspose_{i}")(x)
             x = nn.LayerNorm(dtype=self.dtype)(x)
             x = nn.silu(x)
-        x = UpConv(3, use_bias=True, dtype=self.dtype, name="ConvTranspose_3")(x)
+        x = UpConv(3, use_bias=True, dtype=self.dtype, conv=self.conv, name="ConvTranspose_3")(x)
         return x.reshape(lead + x.shape[1:]).astype(jnp.float32)
 
 
 class LayerNormGRU(nn.Module):
     """DreamerV3's GRU: one Dense over [input, h] -> LayerNorm -> reset/candidate/update gates,
-    with the update gate biased towards keeping memory (-1)."""
+    with the update gate biased towards keeping memory (-1). With `blocks` > 1 the memory is that
+    many equal parts, each updated from [input, its own part] by its own weights (DreamerV3's
+    blockgru: block-diagonal recurrent weights), one LayerNorm over all of them."""
 
     size: int
     dtype: jnp.dtype = jnp.float32
+    blocks: int = 1
 
     @nn.compact
     def __call__(self, x, h):
-        parts = nn.Dense(3 * self.size, dtype=self.dtype, use_bias=False)(
-            jnp.concatenate([x, h], -1).astype(self.dtype)
-        )
+        g, lead = self.blocks, h.shape[:-1]
+        if g == 1:
+            parts = nn.Dense(3 * self.size, dtype=self.dtype, use_bias=False)(
+                jnp.concatenate([x, h], -1).astype(self.dtype)
+            )
+        else:
+            hb = h.reshape(lead + (g, self.size // g))
+            xb = jnp.broadcast_to(x[..., None, :], lead + (g, x.shape[-1]))
+            inp = jnp.concatenate([xb, hb], -1).astype(self.dtype)
+            init = nn.initializers.lecun_normal(in_axis=-2, out_axis=-1, batch_axis=(0,))
+            kernel = self.param("kernel", init, (g, inp.shape[-1], 3 * self.size // g))
+            parts = jnp.einsum("...gi,gio->...go", inp, kernel.astype(self.dtype)).reshape(lead + (3 * self.size,))
         parts = nn.LayerNorm(dtype=self.dtype)(parts).astype(jnp.float32)
-        reset, cand, update = jnp.split(parts, 3, -1)
+        # Each block's parts are (reset, candidate, update) of its own memory.
+        gates = parts.reshape(lead + (g, 3, self.size // g))
+        reset, cand, update = (gates[..., i, :].reshape(lead + (self.size,)) for i in range(3))
         reset = jax.nn.sigmoid(reset)
         cand = jnp.tanh(reset * cand)
         update = jax.nn.sigmoid(update - 1.0)

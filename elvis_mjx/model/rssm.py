@@ -67,10 +67,10 @@ class WorldModel(nn.Module):
 
     def setup(self):
         c, dt = self.cfg, jnp.dtype(self.cfg.dtype)
-        self.encoder = Encoder(c.depth, dt)
-        self.decoder = Decoder(c.depth, c.image_size, dt)
+        self.encoder = Encoder(c.depth, dt, c.conv)
+        self.decoder = Decoder(c.depth, c.image_size, dt, c.conv)
         self.img_in = MLP(c.hidden, 1, dtype=dt)
-        self.gru = LayerNormGRU(c.deter, dt)
+        self.gru = LayerNormGRU(c.deter, dt, c.blocks)
         self.prior_net = MLP(c.hidden, 1, c.stoch * c.classes, dtype=dt)
         self.post_net = MLP(c.hidden, 1, c.stoch * c.classes, dtype=dt)
         self.reward_net = MLP(c.hidden, 1, c.num_bins, dtype=dt, out_scale=0.0)
