@@ -8,6 +8,8 @@ DEFAULTS) come after them, and the flags a user gives win over both.
     toy      the README's first run: toy_reach at the learning test's settings, above random in minutes
     default  one GPU: DreamerV3's DMC schedule at half the reference's world-model width
     paper    the paper's and the reference code's schedule
+    size12m  DreamerV3's 12M-parameter sizes, the ones its published DMC-vision scores were run at
+             (stack it: `--preset default,size12m`)
 """
 
 from __future__ import annotations
@@ -101,6 +103,22 @@ PRESETS: dict[str, dict] = {
     "paper": {
         "steps": 500_000,
         "train.updates_per_train": 32,
+    },
+    # DreamerV3's `size12m` (danijar/dreamerv3 2411f7d, configs.yaml: the dmc_vision block its
+    # published scores file came from): deter 2048 in 8 GRU blocks, hidden 256, 32 latents of 16
+    # classes, CNN depth 16, actor and critic 3 x 256, 255 two-hot bins over symlog [-20, 20]. What of
+    # its networks' shapes this pipeline does not have: docs/DESIGN.md, "DreamerV3".
+    "size12m": {
+        "wm.deter": 2048,
+        "wm.blocks": 8,
+        "wm.hidden": 256,
+        "wm.stoch": 32,
+        "wm.classes": 16,
+        "wm.depth": 16,
+        "wm.num_bins": 255,
+        "wm.bin_limit": 20.0,
+        "ac.hidden": 256,
+        "ac.layers": 3,
     },
 }
 

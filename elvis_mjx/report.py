@@ -6,13 +6,21 @@ performance profile of each agent with stratified-bootstrap intervals (Agarwal e
 
     python -m elvis_mjx.report RUN_DIR... [--out DIR] [--reps 2000]
 
-A run is a train.py folder (config.json, metrics.jsonl), or each seed of a multi-seed folder (--seeds);
-its agent and task come from config.json,
-its frames are agent steps x the action repeat. Across tasks each run counts with its last eval
-return, normalised by the most its episode can earn (`episode_max`: for the DMC tasks and toy_reach
-the episode's control steps, 1,000 for DMC's 500 agent steps at action repeat 2, 100 for the tiny
-preset's 50; 100 for sand_spray); the report's table says which. Writes DIR/report.md, DIR/curves.png
-and DIR/aggregates.png (DIR defaults to report/).
+A run is a train.py folder (config.json, metrics.jsonl), or each seed of a multi-seed folder
+(--seeds); its agent and task come from config.json, its frames are agent steps x the action repeat.
+
+Runs of one agent whose settings differ are not one agent: they are grouped by the settings that
+differ, and each group is labelled by them (`elvis (ac.entropy 0.0003)`). Settings that change only
+how a run is run or measured (its seed, length, seeds in one program, ...:
+elvis_mjx.config.NOT_THE_AGENT) and the task's own (the env section) do not split a group. A group's
+return on a task is its runs' at the last eval frame all of them reached, set beside the published
+curves at those frames (where its runs share no eval frame, each length is a row of its own).
+
+Across tasks each run counts with that return, normalised by the most its episode can earn
+(`episode_max`: for the DMC tasks and toy_reach the episode's control steps, 1,000 for DMC's 500
+agent steps at action repeat 2, 100 for the tiny preset's 50; 100 for sand_spray); the report's
+table says which. Writes DIR/report.md, DIR/curves.png and DIR/aggregates.png (DIR defaults to
+report/).
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ import sys
 import numpy as np
 
 from elvis_mjx import anchors
+from elvis_mjx.config import NOT_THE_AGENT, Config
 from tasks import DMC_TASKS, TaskConfig, default_config
 
 TAUS = np.linspace(0.0, 1.0, 21)  # performance-profile thresholds on the normalised score
@@ -41,6 +50,8 @@ class Run:
     returns: np.ndarray  # [n] mean eval return there
     max_return: float  # the most one episode can earn (episode_max): the normaliser across tasks
     max_note: str  # how, in words: "500 agent steps x action repeat 2"
+    settings: tuple = ()  # (dotted path, value) of every setting of the agent it trains (not NOT_THE_AGENT's)
+    label: str = ""  # the agent, and the settings that set its group apart (group_labels)
 
 
 def episode_max(task: str, env: dict) -> tuple[float, str]:
@@ -68,7 +79,15 @@ def load(path: pathlib.Path) -> list[Run]:
     path = pathlib.Path(path)
     if not (path / "config.json").exists():
         raise ValueError(f"{path} is not a run folder (no config.json)")
-    cfg = json.loads((path / "config.json").read_text())
+    text = (path / "config.json").read_text()
+    cfg = json.loads(text)
+    try:
+        flat = Config.from_json(text).flat()
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"{path / 'config.json'} is unreadable: {err}") from err
+    # The env section is the task's (what the run changes of it), not the agent's.
+    own = lambda k: k not in NOT_THE_AGENT | {"agent", "task"} and not k.startswith("env.")  # noqa: E731
+    settings = tuple(sorted((k, v) for k, v in flat.items() if own(k)))
     rows = []
     if (path / "metrics.jsonl").exists():
         rows = [json.loads(line) for line in (path / "metrics.jsonl").read_text().splitlines() if line.strip()]
@@ -85,7 +104,38 @@ def load(path: pathlib.Path) -> list[Run]:
     else:
         per_seed = np.array([r["seeds"]["eval/return_mean"] for _, r in evals], dtype=np.float64).reshape(-1, seeds)
         returns = list(per_seed.T)  # a seed's non-finite eval (null) reads as NaN
-    return [Run(path, cfg["agent"], cfg["task"], seed + i, frames, ret, top, note) for i, ret in enumerate(returns)]
+    return [
+        Run(path, cfg["agent"], cfg["task"], seed + i, frames, ret, top, note, settings, cfg["agent"])
+        for i, ret in enumerate(returns)
+    ]
+
+
+def group_labels(runs: list[Run]) -> list[Run]:
+    """The runs, each labelled by its agent and the settings in which its agent's runs differ
+    ("elvis (ac.entropy 0.0003, wm.deter 2048)"), or by its agent alone where they all agree."""
+    out = []
+    for run in runs:
+        mine = [r for r in runs if r.agent == run.agent]
+        differ = sorted({k for r in mine for k, v in set(r.settings) ^ set(run.settings)})
+        own = dict(run.settings)
+        shown = ", ".join(f"{k} {own.get(k, '–')}" for k in differ)
+        out.append(dataclasses.replace(run, label=f"{run.agent} ({shown})" if shown else run.agent))
+    return out
+
+
+def at_shared_frames(runs: list[Run]) -> list[tuple[int, list[Run], np.ndarray]]:
+    """[(frames, runs, their returns there)]: the last eval frame every run reached, or, where they
+    share none, a row per run length (its runs' last eval frame). Returns are never averaged across
+    frames."""
+    shared = set.intersection(*(set(r.frames.tolist()) for r in runs))
+    if shared:
+        f = max(shared)
+        return [(f, runs, np.array([r.returns[list(r.frames).index(f)] for r in runs]))]
+    rows = []
+    for f in sorted({int(r.frames[-1]) for r in runs}):
+        mine = [r for r in runs if r.frames[-1] == f]
+        rows.append((f, mine, np.array([r.returns[-1] for r in mine])))
+    return rows
 
 
 # ---------------------------------------------------------------- the aggregate statistics
@@ -135,23 +185,24 @@ def mean_interval(values: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[
 
 
 def score_matrix(runs: list[Run], tasks: list[str]) -> np.ndarray:
-    """[runs per task, tasks] last-eval scores of one agent, each run's return over its episode's
+    """[runs per task, tasks] scores of one group: each run's return at the group's last shared eval
+    frame on that task (at_shared_frames; its longest row where they share none) over its episode's
     maximum (Run.max_return); tasks with fewer runs are filled by resampling their own runs
     (deterministically, cycling), as the matrix must be full."""
     cols = []
-    n = max(sum(1 for r in runs if r.task == t) for t in tasks)
     for t in tasks:
-        vals = [r.returns[-1] / r.max_return for r in runs if r.task == t and len(r.returns)]
-        cols.append([vals[i % len(vals)] for i in range(n)])
-    return np.array(cols).T
+        _, mine, returns = at_shared_frames([r for r in runs if r.task == t and len(r.returns)])[-1]
+        cols.append(returns / np.array([r.max_return for r in mine]))
+    n = max(len(c) for c in cols)
+    return np.array([[c[i % len(c)] for i in range(n)] for c in cols]).T
 
 
 def report(runs: list[Run], out: pathlib.Path, reps: int = 2000) -> str:
     out.mkdir(parents=True, exist_ok=True)
-    runs = [r for r in runs if len(r.returns)]
+    runs = group_labels([r for r in runs if len(r.returns)])
     if not runs:
         raise ValueError("no run has an evaluation yet")
-    agents = sorted({r.agent for r in runs})
+    agents = sorted({r.label for r in runs})
     tasks = sorted({r.task for r in runs})
     lines = ["## Per task: last eval return (mean over runs, 95% bootstrap interval)", ""]
     lines += [
@@ -160,19 +211,17 @@ def report(runs: list[Run], out: pathlib.Path, reps: int = 2000) -> str:
     ]
     for t in tasks:
         for a in agents:
-            mine = [r for r in runs if r.task == t and r.agent == a]
-            if not mine:
-                continue
-            frames = int(min(r.frames[-1] for r in mine))
-            m, lo, hi = mean_interval(np.array([r.returns[-1] for r in mine]), reps)
-            pub = [anchors.at(name, t, frames) for name in anchors.NAMES]
-            cells = ["–" if np.isnan(v) else f"{v:.1f}" for v in pub]
-            tops = " / ".join(f"{v:,.0f}" for v in sorted({r.max_return for r in mine}))
-            lines.append(
-                f"| {t} | {a} | {len(mine)} | {frames:,} | {m:.1f} [{lo:.1f}, {hi:.1f}] | {tops} | "
-                + " | ".join(cells)
-                + " |"
-            )
+            group = [r for r in runs if r.task == t and r.label == a]
+            for frames, mine, returns in at_shared_frames(group) if group else []:
+                m, lo, hi = mean_interval(returns, reps)
+                pub = [anchors.at(name, t, frames) for name in anchors.NAMES]
+                cells = ["–" if np.isnan(v) else f"{v:.1f}" for v in pub]
+                tops = " / ".join(f"{v:,.0f}" for v in sorted({r.max_return for r in mine}))
+                lines.append(
+                    f"| {t} | {a} | {len(mine)} | {frames:,} | {m:.1f} [{lo:.1f}, {hi:.1f}] | {tops} | "
+                    + " | ".join(cells)
+                    + " |"
+                )
     lines += [
         "",
         "## Across tasks (normalised by the episode's maximum return, stratified bootstrap over runs, 95% intervals)",
@@ -184,7 +233,7 @@ def report(runs: list[Run], out: pathlib.Path, reps: int = 2000) -> str:
     lines += ["| agent | runs x tasks | IQM | optimality gap |", "|---|---|---|---|"]
     profiles = {}
     for a in agents:
-        mine = [r for r in runs if r.agent == a]
+        mine = [r for r in runs if r.label == a]
         its = sorted({r.task for r in mine})
         s = score_matrix(mine, its)
         q, q_ci = stratified_bootstrap(s, iqm, reps)
@@ -192,6 +241,8 @@ def report(runs: list[Run], out: pathlib.Path, reps: int = 2000) -> str:
         profiles[a] = stratified_bootstrap(s, profile, reps)
         interval = lambda v, ci: f"{v:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"  # noqa: E731
         lines.append(f"| {a} | {s.shape[0]} x {s.shape[1]} | {interval(q, q_ci)} | {interval(g, g_ci)} |")
+    lines += ["", "Returns here are evaluation episodes' (no exploration noise); the published DreamerV3 curve is of"]
+    lines += ["its training episodes, TD-MPC2's and DrQ-v2's of evaluation episodes."]
     lines += ["", "Published curves: " + "; ".join(f"{anchors.LABELS[n]}: {anchors.source(n)}" for n in anchors.NAMES)]
     text = "\n".join(lines) + "\n"
     (out / "report.md").write_text(text)
@@ -209,7 +260,7 @@ def _figures(runs, tasks, agents, profiles, out: pathlib.Path, reps: int) -> Non
     for ax, t in zip(axes[0], tasks, strict=True):
         reach = max(r.frames[-1] for r in runs if r.task == t)
         for a in agents:
-            mine = [r for r in runs if r.task == t and r.agent == a]
+            mine = [r for r in runs if r.task == t and r.label == a]
             if not mine:
                 continue
             grid = sorted(set.intersection(*(set(r.frames.tolist()) for r in mine)))

@@ -403,8 +403,8 @@ def test_configs_that_differ_only_in_driver_fields_share_one_trainer(tmp_path):
     count (each Trainer keeps its own config); new ones for a program setting or XLA setting."""
     import dataclasses
 
-    from elvis_mjx.config import Config
-    from elvis_mjx.training.loop import DRIVER_FIELDS, make_trainer
+    from elvis_mjx.config import DRIVER_FIELDS, Config
+    from elvis_mjx.training.loop import make_trainer
 
     assert set(DRIVER_FIELDS) <= {f.name for f in dataclasses.fields(Config)}
     base = make_config("tiny", {"env.image_size": IMAGE}, task=TASK, num_envs=4, logdir=str(tmp_path / "a"))

@@ -15,11 +15,18 @@ from elvis_mjx.io.outputs import MetricsLogger
 
 
 def _run(
-    folder: pathlib.Path, agent: str, task: str, seed: int, curve: list[tuple[int, float]], env: dict | None = None
+    folder: pathlib.Path,
+    agent: str,
+    task: str,
+    seed: int,
+    curve: list[tuple[int, float]],
+    env: dict | None = None,
+    **sections: dict,
 ) -> pathlib.Path:
     folder.mkdir(parents=True)
     env = {"action_repeat": 2} if env is None else env
-    (folder / "config.json").write_text(json.dumps({"agent": agent, "task": task, "seed": seed, "env": env}))
+    cfg = {"agent": agent, "task": task, "seed": seed, "env": env, **sections}
+    (folder / "config.json").write_text(json.dumps(cfg))
     log = MetricsLogger(folder, tensorboard=False)
     for step, value in curve:
         log.log(step, {"train/episode_return": 0.0})
@@ -88,8 +95,16 @@ def test_each_run_is_normalised_by_its_episodes_maximum_return(tmp_path):
         ("cartpole_swingup", {"action_repeat": 2, "episode_length": 50}, 50.0, 100.0),  # the tiny preset's
         ("sand_spray", {"action_repeat": 2, "episode_length": 0}, 50.0, 100.0),
     ]
+    # Evals at the same frames (2,000 and 4,000) whatever the action repeat: a task's runs meet there.
     folders = [
-        _run(tmp_path / f"run{i}", "elvis", task, i, [(1_000, ret / 2), (2_000, ret)], env)
+        _run(
+            tmp_path / f"run{i}",
+            "elvis",
+            task,
+            i,
+            [(2_000 // env["action_repeat"], ret / 2), (4_000 // env["action_repeat"], ret)],
+            env,
+        )
         for i, (task, env, ret, _) in enumerate(cases)
     ]
     out = tmp_path / "out"
@@ -115,3 +130,36 @@ def test_report_on_a_real_tiny_run_and_bad_input(full_run, tmp_path, capsys):
     assert "| toy_reach | elvis | 1 |" in (out / "report.md").read_text()
     assert report.main([str(tmp_path / "nothing"), "--out", str(out)]) == 2
     assert "not a run folder" in capsys.readouterr().err
+
+
+def _rows(text: str, start: str) -> list[str]:
+    return [line for line in text.splitlines() if line.startswith(start)]
+
+
+def test_runs_whose_settings_differ_are_groups_each_at_its_own_frames(tmp_path):
+    """The issue's two runs: ELVIS at entropy 0.3 to 100,800 frames (256.9) and at 3e-4 to 30,400
+    (185.1) are two groups, each beside DreamerV3 at its own frames, not one mean of 221.0 at 30,400.
+    Runs of one group but different lengths meet at the last eval frame both reached; a seed or a
+    run's length does not split a group."""
+    short = [(4_800 * i, 150.0 + i) for i in range(1, 4)] + [(15_200, 185.1)]
+    long = [(4_800 * i, 160.0 + i) for i in range(1, 4)] + [(15_200, 170.0), (50_400, 256.9)]
+    folders = [
+        _run(tmp_path / "ent0.3", "elvis", "cartpole_swingup", 0, long, ac={"entropy": 0.3}, steps=50_000),
+        _run(tmp_path / "ent3e-4", "elvis", "cartpole_swingup", 0, short, ac={"entropy": 3e-4}, steps=15_000),
+        _run(tmp_path / "dv3_s0", "dreamerv3", "cartpole_swingup", 0, long),
+        _run(tmp_path / "dv3_s1", "dreamerv3", "cartpole_swingup", 1, short, steps=20_000),
+    ]
+    out = tmp_path / "out"
+    assert report.main([*map(str, folders), "--out", str(out), "--reps", "50"]) == 0
+    text = (out / "report.md").read_text()
+    pub = lambda f: f"{anchors.at('dreamerv3_dmc_vision', 'cartpole_swingup', f):.1f}"  # noqa: E731
+    (a,) = _rows(text, "| cartpole_swingup | elvis (ac.entropy 0.3) |")
+    assert "| 1 | 100,800 | 256.9 [256.9, 256.9] |" in a and f"| {pub(100_800)} |" in a
+    (b,) = _rows(text, "| cartpole_swingup | elvis (ac.entropy 0.0003) |")
+    assert "| 1 | 30,400 | 185.1 [185.1, 185.1] |" in b and f"| {pub(30_400)} |" in b
+    # DreamerV3's two seeds differ only in seed and length: one group, at the 30,400 frames both
+    # reached, the mean of 170.0 and 185.1 there.
+    (c,) = _rows(text, "| cartpole_swingup | dreamerv3 |")
+    assert "| 2 | 30,400 | 177.6 [" in c and f"| {pub(30_400)} |" in c
+    assert not _rows(text, "| cartpole_swingup | elvis |")
+    assert "DreamerV3 curve is of" in text and "training episodes" in text

@@ -275,6 +275,17 @@ def _hint(name: str) -> str:
     return f" (did you mean {' or '.join(found)}?)" if found else ""
 
 
+# Config fields that only the driver (train.py) reads: no program depends on them.
+DRIVER_FIELDS = (
+    "steps", "seed", "logdir", "resume", "time_limit", "eval_every", "checkpoint_every", "keep_checkpoints",
+    "checkpoint_replay", "video", "rollouts", "tensorboard", "progress",
+)  # fmt: skip
+
+# Settings that change how a run is run or measured, not the agent it trains: runs that differ only in
+# these are runs of one agent (elvis_mjx.report groups them). Seeds in one program, the updates'
+# placement and the convolutions' form change only rounding.
+NOT_THE_AGENT = frozenset(DRIVER_FIELDS) | {"seeds", "eval_episodes", "train.update_placement", "wm.conv", "wm.unroll"}
+
 # Settings that are gone, with the value that the code now always has (older runs' config.json
 # still name them).
 RETIRED = {"planner.reuse_policy_scores": True}

@@ -30,7 +30,7 @@ from jax.sharding import Mesh
 import tasks
 from elvis_mjx import agents, replay_buffer
 from elvis_mjx.agents.base import Agent
-from elvis_mjx.config import Config
+from elvis_mjx.config import DRIVER_FIELDS, Config
 from elvis_mjx.io.rollout import check_seed_index, make_evaluate, make_random_return
 from elvis_mjx.training.chunk import TrainCarry, make_chunk, make_init
 from elvis_mjx.training.placement import make_mesh, make_shard, seed_axis
@@ -71,13 +71,6 @@ def seed_keys(seed: int, seeds: int) -> jax.Array:
     if seeds == 1:
         return jax.random.PRNGKey(seed)
     return jnp.stack([jax.random.PRNGKey(seed + i) for i in range(seeds)])
-
-
-# Config fields that only the driver (train.py) reads: no program depends on them.
-DRIVER_FIELDS = (
-    "steps", "seed", "logdir", "resume", "time_limit", "eval_every", "checkpoint_every", "keep_checkpoints",
-    "checkpoint_replay", "video", "rollouts", "tensorboard", "progress",
-)  # fmt: skip
 
 
 def make_trainer(cfg: Config, devices=None) -> Trainer:
