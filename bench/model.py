@@ -49,13 +49,16 @@ def update_scan(
     unroll: int = 1,
     seeds: int = 1,
     image_size: int = 64,
+    conv: str = "auto",
 ):
     """(agent, state, batch, run): the preset's learner at batch b x t, its initial state (with a
     leading seed axis when seeds > 1), a fake batch, and run(state, key) -> the state after
     `updates` updates in one `lax.scan` (not jitted). With seeds > 1 the learners update at once,
     vmapped as train.py --seeds runs them, each on the same batch (which costs what its own would).
-    Frames are image_size x image_size (the benchmarks' 64; the CPU tests' 32)."""
-    cfg = make_config(preset, {"wm.dtype": dtype, "train.batch_size": b, "train.seq_len": t, "wm.unroll": unroll})
+    Frames are image_size x image_size (the benchmarks' 64; the CPU tests' 32); `conv` is wm.conv
+    (auto: as train.py --seeds runs it)."""
+    changes = {"wm.dtype": dtype, "train.batch_size": b, "train.seq_len": t, "wm.unroll": unroll, "wm.conv": conv}
+    cfg = make_config(preset, changes, seeds=seeds)
     wm, ac, _ = configs(cfg, action_size, 500, image_size)
     agent = make_learner(wm, ac)
     per_seed = seed_axis(seeds)
@@ -83,9 +86,10 @@ def measure(
     unroll: int = 1,
     seeds: int = 1,
     image_size: int = 64,
+    conv: str = "auto",
 ):
     """One row of the table; updates/s are per seed."""
-    agent, state, batch, scan = update_scan(preset, dtype, b, t, updates, action_size, unroll, seeds, image_size)
+    agent, state, batch, scan = update_scan(preset, dtype, b, t, updates, action_size, unroll, seeds, image_size, conv)
     c, sec, _ = timed(jax.jit(lambda s, k: scan(s, k).updates), state, jax.random.PRNGKey(2))
     one = jax.tree.map(lambda x: x[0], state) if seeds > 1 else state
     flops = matmul_flops(agent.update, one, batch, jax.random.PRNGKey(0)).flops
@@ -97,6 +101,7 @@ def measure(
         f"{b}x{t}",
         unroll,
         seeds,
+        agent.nets.wm.cfg.conv,
         n_params,
         ups,
         ups * b * t,
@@ -115,6 +120,7 @@ def main():
     p.add_argument("--unroll", nargs="*", type=int, default=[1], help="scan unroll factors to compare")
     p.add_argument("--seeds", nargs="*", type=int, default=[1], help="learners updated at once (vmapped)")
     p.add_argument("--image-size", type=int, default=64, help="frame side (the CPU tests train on 32)")
+    p.add_argument("--conv", nargs="*", default=["auto"], help="wm.conv forms to compare (auto: by the seed count)")
     a = p.parse_args()
     rows = []
     for shape in a.batch:
@@ -122,14 +128,20 @@ def main():
         for dt in a.dtypes:
             for u in a.unroll:
                 for n in a.seeds:
-                    rows.append(measure(a.preset, dt, b, t, a.updates, unroll=u, seeds=n, image_size=a.image_size))
-                    print(rows[-1], flush=True)
+                    for form in a.conv:
+                        rows.append(
+                            measure(
+                                a.preset, dt, b, t, a.updates, unroll=u, seeds=n, image_size=a.image_size, conv=form
+                            )
+                        )
+                        print(rows[-1], flush=True)
     header = [
         "preset",
         "dtype",
         "batch",
         "unroll",
         "seeds",
+        "conv",
         "params",
         "updates/s per seed",
         "seq steps/s",
