@@ -52,9 +52,11 @@ def update_scan(
     conv: str = "auto",
 ):
     """(agent, state, batch, run): the preset's learner at batch b x t, its initial state (with a
-    leading seed axis when seeds > 1), a fake batch, and run(state, key) -> the state after
-    `updates` updates in one `lax.scan` (not jitted). With seeds > 1 the learners update at once,
-    vmapped as train.py --seeds runs them, each on the same batch (which costs what its own would).
+    leading seed axis when seeds > 1), a fake batch, and run(state, batch, key) -> the state after
+    `updates` updates in one `lax.scan` (not jitted; the batch is an argument, as replay's is in
+    train.py, since XLA folds the patches of a batch closed over as a constant for minutes). With
+    seeds > 1 the learners update at once, vmapped as train.py --seeds runs them, each on the same
+    batch (which costs what its own would).
     Frames are image_size x image_size (the benchmarks' 64; the CPU tests' 32); `conv` is wm.conv
     (auto: as train.py --seeds runs it)."""
     changes = {"wm.dtype": dtype, "train.batch_size": b, "train.seq_len": t, "wm.unroll": unroll, "wm.conv": conv}
@@ -65,11 +67,11 @@ def update_scan(
     init_keys = jax.random.split(jax.random.PRNGKey(0), seeds) if seeds > 1 else jax.random.PRNGKey(0)
     state = jax.jit(per_seed(agent.init))(init_keys)
     batch = fake_batch(jax.random.PRNGKey(1), b, t, action_size, image_size)
-    update = per_seed(lambda s, k: agent.update(s, batch, k)[0])
+    update = per_seed(lambda s, data, k: agent.update(s, data, k)[0], in_axes=(0, None, 0))
 
-    def run(state, key):
+    def run(state, data, key):
         def body(s, k):
-            return update(s, jax.random.split(k, seeds) if seeds > 1 else k), None
+            return update(s, data, jax.random.split(k, seeds) if seeds > 1 else k), None
 
         return jax.lax.scan(body, state, jax.random.split(key, updates))[0]
 
@@ -90,7 +92,7 @@ def measure(
 ):
     """One row of the table; updates/s are per seed."""
     agent, state, batch, scan = update_scan(preset, dtype, b, t, updates, action_size, unroll, seeds, image_size, conv)
-    c, sec, _ = timed(jax.jit(lambda s, k: scan(s, k).updates), state, jax.random.PRNGKey(2))
+    c, sec, _ = timed(jax.jit(lambda s, d, k: scan(s, d, k).updates), state, batch, jax.random.PRNGKey(2))
     one = jax.tree.map(lambda x: x[0], state) if seeds > 1 else state
     flops = matmul_flops(agent.update, one, batch, jax.random.PRNGKey(0)).flops
     n_params = sum(x.size for x in jax.tree.leaves(one.params))

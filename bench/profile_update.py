@@ -84,17 +84,17 @@ def attribute(events: list[dict], names: dict[str, str]) -> tuple[dict, dict, fl
 def profile(
     preset: str, dtype: str, b: int, t: int, updates: int, top: int, action_size: int = 6, image_size: int = 64
 ):
-    _, state, _, run = update_scan(preset, dtype, b, t, updates, action_size, image_size=image_size)
+    _, state, batch, run = update_scan(preset, dtype, b, t, updates, action_size, image_size=image_size)
     t0 = time.perf_counter()
-    compiled = jax.jit(run).lower(state, jax.random.PRNGKey(2)).compile()
+    compiled = jax.jit(run).lower(state, batch, jax.random.PRNGKey(2)).compile()
     compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(state, jax.random.PRNGKey(2)))  # warm
+    jax.block_until_ready(compiled(state, batch, jax.random.PRNGKey(2)))  # warm
     t0 = time.perf_counter()
-    jax.block_until_ready(compiled(state, jax.random.PRNGKey(3)))
+    jax.block_until_ready(compiled(state, batch, jax.random.PRNGKey(3)))
     wall = (time.perf_counter() - t0) / updates
     with tempfile.TemporaryDirectory() as d:
         jax.profiler.start_trace(d, create_perfetto_trace=True)
-        jax.block_until_ready(compiled(state, jax.random.PRNGKey(4)))
+        jax.block_until_ready(compiled(state, batch, jax.random.PRNGKey(4)))
         jax.profiler.stop_trace()
         (path,) = pathlib.Path(d).rglob("perfetto_trace.json.gz")
         trace = json.load(gzip.open(path))
