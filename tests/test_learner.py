@@ -368,3 +368,48 @@ def test_replay_return_is_dreamerv3s_with_episode_ends_from_is_first():
     np.testing.assert_array_equal(np.asarray(weight), 1 - last[:, :-1])  # DreamerV3's weight = ~last
     # The row before an episode's last bootstraps from the last row alone: r + γ boot.
     np.testing.assert_allclose(float(ret[0, 2]), reward[0, 3] + 0.997 * boot[0, 3], rtol=1e-6)
+
+
+def test_the_replayed_state_loss_trains_the_world_model_with_repval_grad():
+    """With ac.repval_grad the world model's gradient is that of its own loss plus the critics'
+    (the replayed-state term depends on it through the posteriors), written as one jax.grad of the
+    sum; without it, its own loss's alone."""
+    from elvis_mjx.agents.learner import compute_grads, critic_loss, make_learner
+
+    ac = dataclasses.replace(TINY_AC, repval=0.3, critics=1)
+    batch, key = _batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2)
+    grads = {}
+    for on in (False, True):
+        agent = make_learner(TINY, dataclasses.replace(ac, repval_grad=on))
+        state = agent.init(jax.random.PRNGKey(0))
+        # Trained critics (their output layer starts at zero, and so would their input gradient).
+        leaves, tree = jax.tree.flatten(state.params["critic"])
+        noisy = [x + 0.1 * jax.random.normal(jax.random.PRNGKey(i), x.shape) for i, x in enumerate(leaves)]
+        state = state.replace(params={**state.params, "critic": jax.tree.unflatten(tree, noisy)})
+        grads[on] = compute_grads(agent.nets, state, batch, key, True)
+    nets, params = agent.nets, state.params
+    k_wm, k_ac, k_c = jax.random.split(key, 3)
+    start = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), grads[True].posts)
+    _, aux = actor_critic.actor_loss(nets, params["actor"], params, start, grads[True].norms, k_ac)
+
+    def total(p, with_critic):
+        loss, (_, posts) = world_model_loss(nets.wm, p, batch, k_wm)
+        if not with_critic:
+            return loss
+        c, _ = critic_loss(nets, params["critic"], params["slow_critic"], aux, features(posts), batch, k_c)
+        return loss + c
+
+    for on in (False, True):
+        want = jax.grad(total)(params["wm"], on)
+        for a, b in zip(jax.tree.leaves(grads[on].grads["wm"]), jax.tree.leaves(want), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
+    diff = max(
+        float(jnp.max(jnp.abs(a - b)))
+        for a, b in zip(*(jax.tree.leaves(grads[o].grads["wm"]) for o in (0, 1)), strict=True)
+    )
+    assert diff > 1e-6, diff  # the critics' term moves the world model's gradient
+    # The critics' own gradient does not depend on where the world model's goes.
+    for a, b in zip(
+        jax.tree.leaves(grads[False].grads["critic"]), jax.tree.leaves(grads[True].grads["critic"]), strict=True
+    ):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-7)

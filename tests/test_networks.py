@@ -1,6 +1,6 @@
 """The networks' own layers against what they stand for: the decoder's upsampling layer against
-flax's transposed convolution, the matrix-product convolution against flax's, the block GRU against a
-loop over its blocks."""
+flax's transposed convolution, the matrix-product convolution against flax's, the block GRU against
+DreamerV3's blockgru as a loop over its blocks."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from flax import linen as nn
 
-from elvis_mjx.model.networks import Conv, Decoder, Encoder, LayerNormGRU, UpConv
+from elvis_mjx.model.networks import BlockGRU, BlockLinear, Conv, Decoder, Encoder, LayerNormGRU, TwoHot, UpConv
 
 
 class TransposedDecoder(nn.Module):
@@ -134,28 +134,85 @@ def test_per_seed_kernels_stay_dense_in_the_matmul_form():
         assert any(c > 1 for c in counts) == grouped, (form, counts)
 
 
-def test_block_gru_is_a_loop_over_its_blocks():
-    """LayerNormGRU with blocks: each block's parts from [input, its own memory] by its own kernel,
-    one LayerNorm over all parts, then each block's (reset, candidate, update) gates (numpy)."""
-    size, blocks, n_in = 12, 3, 5
-    x = jax.random.normal(jax.random.PRNGKey(0), (4, n_in))
-    h = jax.random.normal(jax.random.PRNGKey(1), (4, size))
-    gru = LayerNormGRU(size, blocks=blocks)
-    params = gru.init(jax.random.PRNGKey(2), x, h)
-    kernel = np.asarray(params["params"]["kernel"], np.float64)
-    assert kernel.shape == (blocks, n_in + size // blocks, 3 * size // blocks)
+def _layer_norm(x, p, eps=1e-6):
+    x = (x - x.mean(-1, keepdims=True)) / np.sqrt(x.var(-1, keepdims=True) + eps)
+    return x * np.asarray(p["scale"], np.float64) + np.asarray(p["bias"], np.float64)
+
+
+def test_block_gru_is_dreamerv3s_blockgru_as_a_loop_over_its_blocks():
+    """BlockGRU against DreamerV3's blockgru (dreamerv3 2411f7d, nets.py RSSM._gru) written as a
+    numpy loop over the blocks: the memory, the latent and the action each through Dense -> LayerNorm
+    -> SiLU; block b reads [h_b, the three features] through its own hidden kernel (LayerNorm over
+    all blocks' outputs, SiLU) and its own gate kernel, and its gates update h_b alone. Random
+    parameters (not the initial ones), so that every norm's scale and offset enter."""
+    size, hidden, blocks, n_z, n_a, n = 12, 5, 3, 7, 2, 4
+    keys = jax.random.split(jax.random.PRNGKey(0), 4)
+    h, z, a = (jax.random.normal(k, (n, m)) for k, m in zip(keys[:3], (size, n_z, n_a), strict=True))
+    gru = BlockGRU(size, hidden, blocks)
+    params = gru.init(keys[3], h, z, a)["params"]
+    leaves, tree = jax.tree.flatten(params)
+    params = jax.tree.unflatten(
+        tree, [x + 0.3 * jax.random.normal(jax.random.PRNGKey(i), x.shape) for i, x in enumerate(leaves)]
+    )
     with jax.default_matmul_precision("highest"):
-        got = np.asarray(gru.apply(params, x, h))
-    xs, hs, d = np.asarray(x, np.float64), np.asarray(h, np.float64), size // blocks
-    parts = np.concatenate([np.concatenate([xs, hs[:, b * d : (b + 1) * d]], 1) @ kernel[b] for b in range(blocks)], 1)
-    parts = (parts - parts.mean(1, keepdims=True)) / np.sqrt(parts.var(1, keepdims=True) + 1e-6)
+        got = np.asarray(gru.apply({"params": params}, h, z, a))
+    p = jax.tree.map(lambda x: np.asarray(x, np.float64), params)
+    silu = lambda v: v / (1 + np.exp(-v))
     sig = lambda v: 1 / (1 + np.exp(-v))
+    hs = np.asarray(h, np.float64)
+    shared = np.concatenate(
+        [
+            silu(_layer_norm(np.asarray(v, np.float64) @ p[k]["kernel"], p[k + "_norm"]))
+            for k, v in (("in_deter", h), ("in_stoch", z), ("in_action", a))
+        ],
+        1,
+    )
+    d = size // blocks
+    hid = np.concatenate(
+        [np.concatenate([hs[:, b * d : (b + 1) * d], shared], 1) @ p["hidden"]["kernel"][b] for b in range(blocks)], 1
+    )
+    hid = silu(_layer_norm(hid + p["hidden"]["bias"], p["hidden_norm"]))
     want = np.zeros_like(hs)
     for b in range(blocks):
-        reset, cand, update = (parts[:, (3 * b + i) * d : (3 * b + i + 1) * d] for i in range(3))
+        parts = hid[:, b * d : (b + 1) * d] @ p["gates"]["kernel"][b] + p["gates"]["bias"][3 * b * d : 3 * (b + 1) * d]
+        reset, cand, update = (parts[:, i * d : (i + 1) * d] for i in range(3))
         cand, update = np.tanh(sig(reset) * cand), sig(update - 1)
         want[:, b * d : (b + 1) * d] = update * cand + (1 - update) * hs[:, b * d : (b + 1) * d]
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
-    # One block is the dense GRU: today's parameters (a Dense kernel over [input, memory]).
-    dense = LayerNormGRU(size).init(jax.random.PRNGKey(2), x, h)
-    assert jax.tree.map(jnp.shape, dense)["params"]["Dense_0"]["kernel"] == (n_in + size, 3 * size)
+
+
+def test_block_layers_start_at_the_whole_inputs_fan_in():
+    """DreamerV3's BlockLinear (block_fans false) draws each block's kernel with the whole input's
+    fan-in: std 1 / sqrt(inputs), not 1 / sqrt(inputs / groups)."""
+    x = jnp.zeros((1, 512))
+    kernel = np.asarray(BlockLinear(256, 8).init(jax.random.PRNGKey(0), x)["params"]["kernel"])
+    assert kernel.shape == (8, 64, 32)
+    assert abs(kernel.std() * np.sqrt(512) - 1) < 0.1, kernel.std() * np.sqrt(512)
+
+
+def test_the_dense_gru_keeps_its_parameters():
+    """The reference's GRU (wm.blocks 1): one Dense kernel over [input, memory], then one LayerNorm."""
+    x, h = jnp.zeros((2, 5)), jnp.zeros((2, 12))
+    shapes = jax.tree.map(jnp.shape, LayerNormGRU(12).init(jax.random.PRNGKey(2), x, h))["params"]
+    assert shapes == {"Dense_0": {"kernel": (17, 36)}, "LayerNorm_0": {"scale": (36,), "bias": (36,)}}
+
+
+def test_two_hot_in_raw_space_is_dreamerv3s_symexp_twohot():
+    """DreamerV3's symexp_twohot: bins symexp(linspace(-20, 20, 255)), a value linear between its two
+    neighbouring bins, the mean of the raw bins (paired from the middle out: uniform logits decode to
+    exactly 0). The symlog form decodes a 50/50 {0, 1} prediction to symexp(symlog(1) / 2) = 0.414."""
+    raw, log = TwoHot(255, 20.0, "raw"), TwoHot(255, 20.0, "symlog")
+    bins = np.sign(np.linspace(-20, 20, 255)) * np.expm1(np.abs(np.linspace(-20, 20, 255)))
+    np.testing.assert_allclose(np.asarray(raw.bins), bins, rtol=1e-6)
+    x = jnp.asarray([-300.0, -1.3, 0.0, 0.27, 1.0, 5.5, 1234.0])
+    t = raw.target(x)
+    np.testing.assert_allclose(np.asarray(t.sum(-1)), 1.0, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(t @ raw.bins), np.asarray(x), rtol=1e-5)  # linear in raw space
+    assert int((np.asarray(t) > 0).sum(-1).max()) <= 2
+    assert float(raw.mean(jnp.zeros((255,)))) == 0.0
+    half = jnp.log(0.5 * (raw.target(jnp.asarray(0.0)) + raw.target(jnp.asarray(1.0))) + 1e-30)
+    np.testing.assert_allclose(float(raw.mean(half)), 0.5, rtol=1e-4)
+    half = jnp.log(0.5 * (log.target(jnp.asarray(0.0)) + log.target(jnp.asarray(1.0))) + 1e-30)
+    np.testing.assert_allclose(float(log.mean(half)), np.expm1(np.log1p(1.0) / 2), rtol=1e-4)
+    with pytest.raises(ValueError, match="two-hot space"):
+        TwoHot(255, 20.0, "linear")

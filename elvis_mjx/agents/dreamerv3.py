@@ -2,9 +2,10 @@
 additions: one critic (no ensemble), a fixed λ (no UCB gate), acting with the actor alone (no
 planner). Its own choices, from danijar/dreamerv3's configs.yaml: REINFORCE with entropy 3e-4 on
 returns scaled by max(1, P95 - P5), no per-step ρ^t weights, a slow critic at rate 0.02, discount
-1 - 1/333, the critic's extra loss on replayed states (repval 0.3), KL scales dyn 1.0 / rep 0.1 (the
-dataclass defaults), and LaProp with adaptive gradient clipping 0.3, lr 4e-5, eps 1e-20 and 1,000
-warm-up updates for every part.
+1 - 1/333, the critic's extra loss on replayed states (repval 0.3, its gradient training the world
+model too), rewards and values two-hot in raw space (symexp_twohot), KL scales dyn 1.0 / rep 0.1
+(the dataclass defaults), and LaProp with adaptive gradient clipping 0.3, lr 4e-5, eps 1e-20 and
+1,000 warm-up updates for every part.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ DEFAULTS: dict = {
     "ac.slow_critic_rate": 0.02,
     "ac.discount": 0.997,
     "ac.repval": 0.3,
+    "ac.repval_grad": True,
+    "wm.two_hot": "raw",
     **{
         f"{part}.{k}": v
         for part in ("wm", "ac")

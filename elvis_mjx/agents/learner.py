@@ -97,17 +97,19 @@ def make_init(
 
 
 def critic_loss(
-    nets: actor_critic.Nets, critic_params, slow_params, aux: actor_critic.ActorLossAux, posts: Belief, batch: Step, key
+    nets: actor_critic.Nets, critic_params, slow_params, aux: actor_critic.ActorLossAux, post_feats, batch: Step, key
 ):
-    """On the imagined returns, plus (`repval` > 0) on the replayed window's own returns."""
+    """On the imagined returns, plus (`repval` > 0) on the replayed window's own returns from the
+    posteriors' features post_feats [T, B, F] (its gradient in them trains the world model when
+    `repval_grad`)."""
     ac_cfg = nets.ac_cfg
     k_i, k_r = jax.random.split(key)
     loss, metrics = actor_critic.critic_loss(nets, critic_params, slow_params, aux.feats, aux.ret, aux.weight, k_i)
     if ac_cfg.repval > 0:
-        t, b = posts.deter.shape[:2]
+        t, b = post_feats.shape[:2]
         boot = aux.ret[0].reshape(t, b)  # imagination started from every posterior, T-major
         r_loss, r_metrics = actor_critic.replay_critic_loss(
-            nets, critic_params, slow_params, features(posts), batch.reward, batch.cont, batch.is_first, boot, k_r
+            nets, critic_params, slow_params, post_feats, batch.reward, batch.cont, batch.is_first, boot, k_r
         )
         loss = loss + ac_cfg.repval * r_loss
         metrics = {**metrics, **r_metrics}
@@ -118,14 +120,26 @@ def compute_grads(
     nets: actor_critic.Nets, state: AgentState[actor_critic.ACNorms], batch: Step, key, train_ac: bool
 ) -> Grads:
     """The world model's loss and gradient on the batch, then (train_ac) the actor's and the critics'
-    on imagination from every posterior state of it."""
+    on imagination from every posterior state of it (with `repval_grad`, the critics' replayed-state
+    loss adds its gradient in the posteriors to the world model's)."""
     ac_cfg = nets.ac_cfg
     k_wm, k_ac, k_c = jax.random.split(key, 3)
     params = state.params
+    value_grad = train_ac and ac_cfg.repval > 0 and ac_cfg.repval_grad
+
+    def wm_forward(p):
+        loss, (metrics, posts) = world_model_loss(nets.wm, p, batch, k_wm)
+        return (loss, features(posts)), (metrics, posts)
+
     with jax.named_scope("world_model"):
-        (wm_loss, (wm_metrics, posts)), wm_grads = jax.value_and_grad(
-            lambda p: world_model_loss(nets.wm, p, batch, k_wm), has_aux=True
-        )(params["wm"])
+        if value_grad:  # the pullback waits for the critics' gradient in the posteriors' features
+            (wm_loss, post_feats), pullback, (wm_metrics, posts) = jax.vjp(wm_forward, params["wm"], has_aux=True)
+            wm_grads = None
+        else:
+            (wm_loss, (wm_metrics, posts)), wm_grads = jax.value_and_grad(
+                lambda p: world_model_loss(nets.wm, p, batch, k_wm), has_aux=True
+            )(params["wm"])
+            post_feats = features(posts)
     # Imagination starts from every posterior state of the batch (flattened to N = T * B).
     start = jax.tree.map(lambda x: jax.lax.stop_gradient(x.reshape((-1,) + x.shape[2:])), posts)
     start = Belief(start.deter, start.stoch, start.logits)
@@ -145,12 +159,16 @@ def compute_grads(
             lambda ap: actor_critic.actor_loss(nets, ap, params, start, out.norms, k_ac), has_aux=True
         )(params["actor"])
     with jax.named_scope("critics"):
-        (c_loss, c_metrics), c_grads = jax.value_and_grad(
-            lambda cp: critic_loss(nets, cp, params["slow_critic"], aux, posts, batch, k_c), has_aux=True
-        )(params["critic"])
+        post_feats = post_feats if value_grad else jax.lax.stop_gradient(post_feats)
+        (c_loss, c_metrics), (c_grads, feat_grads) = jax.value_and_grad(
+            lambda cp, f: critic_loss(nets, cp, params["slow_critic"], aux, f, batch, k_c), (0, 1), has_aux=True
+        )(params["critic"], post_feats)
+    if value_grad:
+        with jax.named_scope("world_model"):
+            (wm_grads,) = pullback((jnp.ones_like(wm_loss), feat_grads))
     return out.replace(
         loss={**out.loss, "actor": a_loss, "critic": c_loss},
-        grads={**out.grads, "actor": a_grads, "critic": c_grads},
+        grads={**out.grads, "wm": wm_grads if value_grad else out.grads["wm"], "actor": a_grads, "critic": c_grads},
         metrics={**out.metrics, **aux.metrics, **c_metrics},
         norms=out.norms.replace(ret=aux.ret_scale),
     )

@@ -96,15 +96,20 @@ class WorldModelConfig:
     image_size: int = 64
     deter: int = 512  # GRU memory size D
     blocks: int = 1
-    """blocks of the GRU: its memory in this many equal parts, each updated from its own part and the
-    shared input (block-diagonal recurrent weights, DreamerV3's blockgru; 1 = one dense GRU)"""
+    """the recurrent core: 1 = the reference's GRU (one input layer over [latent, action], one dense
+    LayerNorm GRU); > 1 = DreamerV3's blockgru, its memory in this many blocks (input layers for the
+    memory, the latent and the action, then a hidden and a gate layer with block-diagonal weights)"""
     stoch: int = 32  # categorical latents S
     classes: int = 32  # classes per latent C
     hidden: int = 512  # MLP width
+    prior_layers: int = 1  # hidden layers of the prior's MLP (the reference 1; DreamerV3 2)
     depth: int = 32  # CNN base channels
     unimix: float = 0.01  # uniform mixture in the latent categoricals
     num_bins: int = 101  # two-hot bins for reward and value (symlog space)
     bin_limit: float = 10.0  # two-hot bins span [-limit, limit] in symlog space
+    two_hot: str = "symlog"
+    """where a reward or value sits between its two bins and its mean is taken: symlog (the
+    reference's, TD-MPC2's) | raw (DreamerV3's symexp_twohot: a spread prediction is not biased low)"""
     kl_free: float = 1.0  # free nats per time step (summed over latents)
     dyn_scale: float = 1.0  # weight of the dynamics KL(sg(post) || prior) (reference 1.0; DreamerV3 0.5)
     rep_scale: float = 0.1  # weight of the representation KL(post || sg(prior))
@@ -126,11 +131,13 @@ class WorldModelConfig:
         _check_optimiser(self)
         if self.dtype not in ("float32", "bfloat16"):
             raise ValueError(f"dtype must be float32 or bfloat16, got {self.dtype!r}")
-        for name in ("num_bins", "unroll", "blocks"):
+        for name in ("num_bins", "unroll", "blocks", "prior_layers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.deter % self.blocks:
             raise ValueError(f"deter ({self.deter}) must be a multiple of blocks ({self.blocks})")
+        if self.two_hot not in ("symlog", "raw"):
+            raise ValueError(f"two_hot must be symlog or raw, got {self.two_hot!r}")
         if self.conv not in CONV_FORMS:
             raise ValueError(f"conv must be one of {', '.join(CONV_FORMS)}, got {self.conv!r}")
         if self.image_size < 16 or self.image_size % 16:
@@ -178,6 +185,9 @@ class ActorCriticConfig:
     """weight of the critics' extra loss on replayed states: their λ-return along the replayed window
     from real rewards, bootstrapped with the imagined returns (DreamerV3's repval, 0.3; 0 = off, the
     reference's)"""
+    repval_grad: bool = False
+    """the replayed-state loss (repval) also trains the world model through the replayed posteriors
+    (DreamerV3's replay_critic_grad; false = the critics alone)"""
     optimizer: str = "adam"  # adam (the reference's) | laprop (DreamerV3's), for the actor and the critics
     lr: float = 3e-5  # actor and critic learning rate
     eps: float = 1e-8  # the critics' optimiser epsilon
@@ -282,6 +292,7 @@ class TDMPC2Config:
     channels: int = 32  # encoder conv channels (latent = 4 * 4 * channels = 512)
     simnorm_dim: int = 8  # SimNorm group size
     hidden: int = 512  # MLP width
+    prior_layers: int = 1  # hidden layers of the prior's MLP (the reference 1; DreamerV3 2)
     num_q: int = 5  # Q heads
     num_bins: int = 101  # two-hot bins for reward and value
     vmax: float = 10.0  # bins span [-vmax, vmax] in symlog space

@@ -120,7 +120,7 @@ def make_nets(wm_cfg: WorldModelConfig, ac_cfg: ActorCriticConfig) -> Nets:
         wm=WorldModel(wm_cfg),
         actor=Actor(wm_cfg.action_size, ac_cfg.hidden, ac_cfg.layers, ac_cfg.min_std, ac_cfg.max_std, dt),
         critics=Critics(ac_cfg.critics, ac_cfg.hidden, ac_cfg.layers, wm_cfg.num_bins, dt),
-        two_hot=TwoHot(wm_cfg.num_bins, wm_cfg.bin_limit),
+        two_hot=TwoHot(wm_cfg.num_bins, wm_cfg.bin_limit, wm_cfg.two_hot),
         wm_cfg=wm_cfg,
         ac_cfg=ac_cfg,
     )
@@ -314,14 +314,14 @@ def replay_return(reward, cont, is_first, boot, discount: float, lam: float):
 def replay_critic_loss(nets: Nets, critic_params, slow_params, feats, reward, cont, is_first, boot, key):
     """The critics' extra loss on the replayed states (DreamerV3's repval): every head regresses the
     replayed λ-return (`replay_return`) and, weighted by `slowreg`, the slow critics' value, on
-    rows 0..T-2 that are not an episode's last. feats [T, B, F]; reward, cont, is_first [B, T];
-    boot [T, B] (the imagined return from each row)."""
+    rows 0..T-2 that are not an episode's last. feats [T, B, F] (differentiable: the targets are
+    not); reward, cont, is_first [B, T]; boot [T, B] (the imagined return from each row)."""
     c = nets.ac_cfg
     sg = jax.lax.stop_gradient
     ret, weight = replay_return(reward, cont, is_first, sg(boot.T), c.discount, c.lambda_fixed)
-    feats = jnp.swapaxes(sg(feats), 0, 1)[:, :-1]  # [B, T-1, F]
+    feats = jnp.swapaxes(feats, 0, 1)[:, :-1]  # [B, T-1, F]
     logits = nets.critics.apply(critic_params, feats)  # [E, B, T-1, bins]
-    slow_target = slow_value(nets, slow_params, feats, key)
+    slow_target = slow_value(nets, slow_params, sg(feats), key)
     ce_ret = nets.two_hot.loss(logits, jnp.broadcast_to(sg(ret), logits.shape[:-1]))
     ce_slow = nets.two_hot.loss(logits, jnp.broadcast_to(sg(slow_target), logits.shape[:-1]))
     loss = jnp.mean(weight * (ce_ret + c.slowreg * ce_slow))

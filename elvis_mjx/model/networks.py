@@ -21,18 +21,37 @@ def symexp(x):
 
 
 class TwoHot:
-    """Categorical over fixed bins in symlog space; `mean` decodes, `loss` is two-hot CE."""
+    """Categorical over fixed bins, equally spaced over [-limit, limit] in symlog space; `mean`
+    decodes, `loss` is two-hot cross-entropy. `space` is where a value sits between its two bins
+    and where the mean is taken: "symlog" (the reference's and TD-MPC2's: symexp of the mean
+    symlog bin) or "raw" (DreamerV3's symexp_twohot: the bins symexp'd, a value linear between
+    them, the mean of the raw bins, which a spread prediction does not bias low)."""
 
-    def __init__(self, num_bins: int = 255, limit: float = 20.0):
-        self.bins = jnp.asarray(np.linspace(-limit, limit, num_bins), jnp.float32)
+    def __init__(self, num_bins: int = 255, limit: float = 20.0, space: str = "symlog"):
+        if space not in TWO_HOT_SPACES:
+            raise ValueError(f"two-hot space must be one of {', '.join(TWO_HOT_SPACES)}, got {space!r}")
+        self.space = space
+        bins = np.linspace(-limit, limit, num_bins)
+        self.bins = jnp.asarray(bins if space == "symlog" else np.sign(bins) * np.expm1(np.abs(bins)), jnp.float32)
+
+    def _encode(self, x):
+        x = x.astype(jnp.float32)
+        return symlog(x) if self.space == "symlog" else x
 
     def mean(self, logits):
         probs = jax.nn.softmax(logits.astype(jnp.float32), -1)
-        return symexp(jnp.sum(probs * self.bins, -1))
+        if self.space == "symlog":
+            return symexp(jnp.sum(probs * self.bins, -1))
+        # Bins paired from the middle out: raw bins reach ±5e8, and a left-to-right float32 sum of
+        # uniform probabilities over them is far from 0 (DreamerV3 sums them so too).
+        pb, m = probs * self.bins, len(self.bins) // 2
+        return pb[..., m : len(self.bins) - m].sum(-1) + (pb[..., :m][..., ::-1] + pb[..., len(self.bins) - m :]).sum(
+            -1
+        )
 
     def target(self, x):
-        """Two-hot encoding [..., num_bins] of symlog(x) between its two neighbouring bins."""
-        y = jnp.clip(symlog(x.astype(jnp.float32)), self.bins[0], self.bins[-1])
+        """Two-hot encoding [..., num_bins] of x between its two neighbouring bins (in `space`)."""
+        y = jnp.clip(self._encode(x), self.bins[0], self.bins[-1])
         idx = jnp.clip(jnp.searchsorted(self.bins, y, side="right") - 1, 0, len(self.bins) - 2)
         lo, hi = self.bins[idx], self.bins[idx + 1]
         w_hi = jnp.clip((y - lo) / (hi - lo), 0.0, 1.0)
@@ -43,6 +62,9 @@ class TwoHot:
         """Cross-entropy of logits [..., bins] against two-hot(x) [...]."""
         logp = jax.nn.log_softmax(logits.astype(jnp.float32), -1)
         return -jnp.sum(jax.lax.stop_gradient(self.target(x)) * logp, -1)
+
+
+TWO_HOT_SPACES = ("symlog", "raw")
 
 
 class MLP(nn.Module):
@@ -209,34 +231,81 @@ class Decoder(nn.Module):
 
 
 class LayerNormGRU(nn.Module):
-    """DreamerV3's GRU: one Dense over [input, h] -> LayerNorm -> reset/candidate/update gates,
-    with the update gate biased towards keeping memory (-1). With `blocks` > 1 the memory is that
-    many equal parts, each updated from [input, its own part] by its own weights (DreamerV3's
-    blockgru: block-diagonal recurrent weights), one LayerNorm over all of them."""
+    """The reference's GRU: one Dense over [input, h] -> LayerNorm -> reset/candidate/update gates,
+    with the update gate biased towards keeping memory (-1)."""
 
     size: int
     dtype: jnp.dtype = jnp.float32
-    blocks: int = 1
 
     @nn.compact
     def __call__(self, x, h):
-        g, lead = self.blocks, h.shape[:-1]
-        if g == 1:
-            parts = nn.Dense(3 * self.size, dtype=self.dtype, use_bias=False)(
-                jnp.concatenate([x, h], -1).astype(self.dtype)
-            )
-        else:
-            hb = h.reshape(lead + (g, self.size // g))
-            xb = jnp.broadcast_to(x[..., None, :], lead + (g, x.shape[-1]))
-            inp = jnp.concatenate([xb, hb], -1).astype(self.dtype)
-            init = nn.initializers.lecun_normal(in_axis=-2, out_axis=-1, batch_axis=(0,))
-            kernel = self.param("kernel", init, (g, inp.shape[-1], 3 * self.size // g))
-            parts = jnp.einsum("...gi,gio->...go", inp, kernel.astype(self.dtype)).reshape(lead + (3 * self.size,))
+        parts = nn.Dense(3 * self.size, dtype=self.dtype, use_bias=False)(
+            jnp.concatenate([x, h], -1).astype(self.dtype)
+        )
         parts = nn.LayerNorm(dtype=self.dtype)(parts).astype(jnp.float32)
+        reset, cand, update = jnp.split(parts, 3, -1)
+        return _gru_gates(reset, cand, update, h)
+
+
+def _gru_gates(reset, cand, update, h):
+    reset = jax.nn.sigmoid(reset)
+    cand = jnp.tanh(reset * cand)
+    update = jax.nn.sigmoid(update - 1.0)
+    return update * cand + (1 - update) * h
+
+
+class BlockLinear(nn.Module):
+    """`groups` independent Dense layers, the g-th from the g-th equal part of the input's last axis
+    to the g-th part of the output's (block-diagonal weights), with a bias. Initialised with the
+    whole input's fan-in, as DreamerV3's BlockLinear (block_fans false)."""
+
+    features: int
+    groups: int
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        g, lead = self.groups, x.shape[:-1]
+        shape = (g, x.shape[-1] // g, self.features // g)
+        init = nn.initializers.variance_scaling(1.0 / g, "fan_in", "truncated_normal", -2, -1, (0,))
+        kernel = self.param("kernel", init, shape)
+        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        y = jnp.einsum("...gi,gio->...go", x.reshape(lead + shape[:2]).astype(self.dtype), kernel.astype(self.dtype))
+        return y.reshape(lead + (self.features,)) + bias.astype(self.dtype)
+
+
+class BlockGRU(nn.Module):
+    """DreamerV3's blockgru: the memory h [D] in `blocks` equal parts. The previous memory, the
+    latent sample and the action each pass a Dense -> LayerNorm -> SiLU of `hidden` units; each
+    block reads [its own part of h, those 3 x hidden shared features] through a hidden block layer
+    (D / blocks units a block, LayerNorm over all D, SiLU) and a gate layer (3 D / blocks a block),
+    whose reset, candidate and update gates update its own part."""
+
+    size: int
+    hidden: int
+    blocks: int
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, h, stoch, action):
+        g, lead, dt = self.blocks, h.shape[:-1], self.dtype
+
+        def dense(x, name):
+            x = nn.Dense(self.hidden, dtype=dt, use_bias=False, name=name)(x.astype(dt))
+            return nn.silu(nn.LayerNorm(dtype=dt, name=name + "_norm")(x))
+
+        shared = jnp.concatenate([dense(h, "in_deter"), dense(stoch, "in_stoch"), dense(action, "in_action")], -1)
+        x = jnp.concatenate(
+            [
+                h.reshape(lead + (g, -1)).astype(dt),
+                jnp.broadcast_to(shared[..., None, :], lead + (g, shared.shape[-1])),
+            ],
+            -1,
+        )
+        x = BlockLinear(self.size, g, dt, name="hidden")(x.reshape(lead + (-1,)))
+        x = nn.silu(nn.LayerNorm(dtype=dt, name="hidden_norm")(x))
+        parts = BlockLinear(3 * self.size, g, dt, name="gates")(x).astype(jnp.float32)
         # Each block's parts are (reset, candidate, update) of its own memory.
         gates = parts.reshape(lead + (g, 3, self.size // g))
         reset, cand, update = (gates[..., i, :].reshape(lead + (self.size,)) for i in range(3))
-        reset = jax.nn.sigmoid(reset)
-        cand = jnp.tanh(reset * cand)
-        update = jax.nn.sigmoid(update - 1.0)
-        return update * cand + (1 - update) * h
+        return _gru_gates(reset, cand, update, h)

@@ -16,7 +16,7 @@ from flax import linen as nn
 from flax import struct
 
 from elvis_mjx.config.sections import WorldModelConfig
-from elvis_mjx.model.networks import MLP, Decoder, Encoder, LayerNormGRU, TwoHot
+from elvis_mjx.model.networks import MLP, BlockGRU, Decoder, Encoder, LayerNormGRU, TwoHot
 from elvis_mjx.shapes import expect
 
 
@@ -69,9 +69,12 @@ class WorldModel(nn.Module):
         c, dt = self.cfg, jnp.dtype(self.cfg.dtype)
         self.encoder = Encoder(c.depth, dt, c.conv)
         self.decoder = Decoder(c.depth, c.image_size, dt, c.conv)
-        self.img_in = MLP(c.hidden, 1, dtype=dt)
-        self.gru = LayerNormGRU(c.deter, dt, c.blocks)
-        self.prior_net = MLP(c.hidden, 1, c.stoch * c.classes, dtype=dt)
+        if c.blocks > 1:
+            self.core = BlockGRU(c.deter, c.hidden, c.blocks, dt)
+        else:
+            self.img_in = MLP(c.hidden, 1, dtype=dt)
+            self.gru = LayerNormGRU(c.deter, dt)
+        self.prior_net = MLP(c.hidden, c.prior_layers, c.stoch * c.classes, dtype=dt)
         self.post_net = MLP(c.hidden, 1, c.stoch * c.classes, dtype=dt)
         self.reward_net = MLP(c.hidden, 1, c.num_bins, dtype=dt, out_scale=0.0)
         self.cont_net = MLP(c.hidden, 1, 1, dtype=dt)
@@ -82,8 +85,11 @@ class WorldModel(nn.Module):
     def img_step(self, belief: Belief, action, key, mode: bool = False) -> Belief:
         c = self.cfg
         stoch = belief.stoch.reshape(belief.stoch.shape[:-2] + (-1,))
-        x = self.img_in(jnp.concatenate([stoch, action.astype(jnp.float32)], -1))
-        h = self.gru(x, belief.deter)
+        action = action.astype(jnp.float32)
+        if c.blocks > 1:
+            h = self.core(belief.deter, stoch, action)
+        else:
+            h = self.gru(self.img_in(jnp.concatenate([stoch, action], -1)), belief.deter)
         logits = self.prior_net(h).reshape(h.shape[:-1] + (c.stoch, c.classes))
         return Belief(h, sample_stoch(c, logits, key, mode), logits)
 
@@ -195,7 +201,7 @@ def world_model_loss(model: WorldModel, params, batch, key):
     """
     cfg = model.cfg
     check_batch(cfg, batch)
-    two_hot = TwoHot(cfg.num_bins, cfg.bin_limit)
+    two_hot = TwoHot(cfg.num_bins, cfg.bin_limit, cfg.two_hot)
     tm = lambda x: jnp.swapaxes(x, 0, 1)
     obs = tm(batch.obs)
     with jax.named_scope("encoder"):  # named scopes label the ops in profiles (bench/profile_update.py)
