@@ -7,6 +7,7 @@
 #   WARM=1 bash bench/gpu.sh steps FILE  # the same, after one pass of all of them at once that compiles
 #                                      # (each under WARM_SECONDS, default its own limit)
 #   bash bench/gpu.sh start FILE       # learning runs, detached (setsid): they outlive the call
+#   ONLY=NAME bash bench/gpu.sh start FILE  # that run of the list alone (a lease holds one 100k-frame run)
 #   bash bench/gpu.sh poll SECONDS     # wait until every run ended or SECONDS passed, then report
 #   bash bench/gpu.sh stop             # SIGTERM every run (each checkpoints at its next chunk boundary)
 #
@@ -83,13 +84,14 @@ case "${1:-}" in
     done < "$2"
     ;;
   start)
-    n=$(grep -cvE '^\s*(#|$|common:)' "$2")
+    n=$(grep -cvE '^\s*(#|$|common:)' "$2"); [ -n "${ONLY:-}" ] && n=1
     # Each run's share of the card's memory (without a cap, runs sharing a card ran out of it).
     export XLA_PYTHON_CLIENT_MEM_FRACTION="${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python3 -c "print(round(0.9 / $n, 2))")}"
     left=$(( $(cat "$work/t0") + ${UNTIL:-1320} - $(date +%s) )); common=""
     while read -r name rest; do
       [ -z "$name" ] || [[ "$name" == \#* ]] && continue
       [ "$name" = "common:" ] && { common="$common $rest"; continue; }
+      [ -n "${ONLY:-}" ] && [ "$name" != "$ONLY" ] && continue
       dir=.
       if [[ "$rest" == @* ]]; then dir="${rest%% *}"; dir="${dir#@}"; rest="${rest#* }"; fi
       resume=""; [ -n "$(ls "$runs/$name/checkpoints" 2>/dev/null | grep -E '^[0-9]+$')" ] && resume="--resume"

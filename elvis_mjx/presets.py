@@ -79,7 +79,10 @@ PRESETS: dict[str, dict] = {
     # DreamerV3's schedule for DMC: updates of 16 x 64 at replay ratio 512, 0.5 updates per agent
     # step (8 per loop step of 16 envs; ratio = updates_per_train x batch_size x seq_len /
     # (train_every x num_envs), so with other --num-envs both scale, and the startup line says them).
+    # DreamerV3's entropy bonus: at the reference's 0.3 the actor's std sat at its ceiling for a
+    # whole 100k-frame run (docs/RESULTS.md, "The entropy question").
     "default": {
+        "ac.entropy": 3e-4,
         "chunk_steps": 100,
         "eval_every": 10_000,
         "train.seed_steps": 2_000,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import shlex
 import sys
 
 import pytest
@@ -132,3 +133,31 @@ def test_a_dry_run_resume_of_a_run_without_checkpoints_exits_2_in_one_line(tmp_p
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: no checkpoint in"), err
     assert sorted(p.name for p in run.iterdir()) == ["config.json"]  # nothing written
+
+
+def _run_lists():
+    """(list, name, train.py argv) of every run line of bench/runs/*.txt: its common flags, then its own."""
+    for path in sorted((ROOT / "bench" / "runs").glob("*.txt")):
+        common: list[str] = []
+        for line in path.read_text().splitlines():
+            if not line.strip() or line.lstrip().startswith("#"):
+                continue
+            if line.startswith("common:"):
+                common += shlex.split(line[len("common:") :])
+                continue
+            name, *rest = shlex.split(line)
+            if rest and rest[0].startswith("@"):  # another checkout's train.py
+                continue
+            if rest and not rest[0].startswith("--"):  # a steps list: NAME SECONDS COMMAND
+                break
+            yield path.name, name, common + rest
+
+
+@pytest.mark.parametrize("where,name,argv", list(_run_lists()))
+def test_every_run_of_the_run_lists_is_a_valid_config(where, name, argv, tmp_path):
+    """A typo in a run list costs a lease: each run's flags resolve to a config here (no JAX)."""
+    import train
+
+    args = train.build_parser().parse_args([*argv, "--logdir", str(tmp_path / name)])
+    cfg = train.resolve_config(args, log=lambda *_: None)
+    assert cfg.steps > 0, (where, name)
