@@ -81,8 +81,10 @@ PRESETS: dict[str, dict] = {
     # (train_every x num_envs), so with other --num-envs both scale, and the startup line says them).
     # DreamerV3's entropy bonus: at the reference's 0.3 the actor's std sat at its ceiling for a
     # whole 100k-frame run (docs/RESULTS.md, "The entropy question").
+    # Its scans 4 steps a loop body: the H100's update 22% faster (docs/BENCHMARKS.md, "Update speed").
     "default": {
         "ac.entropy": 3e-4,
+        "wm.unroll": 4,
         "chunk_steps": 100,
         "eval_every": 10_000,
         "train.seed_steps": 2_000,
