@@ -15,7 +15,9 @@ ELVIS_COMPILE_CACHE) that the next run, a resume, evaluate, export and the viewe
 Every flag is a setting of `elvis_mjx.config.Config` (see --help): the run's own (`--num-envs`)
 or one of a section's (`--planner.modes`, `--train.batch-size`). Outputs in --logdir: config.json,
 metrics.jsonl, tb/ (TensorBoard), curves.png, videos/, rollouts/ (for `python -m viewer`),
-checkpoints/. Bad input prints one line and exits with code 2 without touching existing files.
+checkpoints/, and summary.json (the run's outcome for programs: steps, last eval return, seconds; also
+printed as the last line when stdout is not a terminal). Bad input prints one line and exits with
+code 2 without touching existing files.
 """
 
 from __future__ import annotations
@@ -71,7 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train ELVIS (GMM-MPPI + UCB-gated lambda returns on an RSSM) on MJX tasks from pixels.",
         epilog="Each flag shows the dataclass default (what --preset paper keeps) and, where they differ, "
         "the value of the tiny and default presets (elvis_mjx/presets.py; --agent dreamerv3 brings "
-        "its own settings, elvis_mjx/agents/AGENT.py DEFAULTS). A flag given here wins over both.",
+        "its own settings, elvis_mjx/agents/AGENT.py DEFAULTS). A flag given here wins over both. "
+        "A run ends with its outcome in LOGDIR/summary.json, also printed as one JSON line when stdout "
+        "is not a terminal (a pipe or a file: a program reading it).",
         usage="%(prog)s [--preset NAME[,NAME...]] [--task TASK] [--num-envs N] [--SETTING VALUE ...]",
         allow_abbrev=False,
     )
@@ -253,12 +257,13 @@ def report(summary: dict) -> None:
         + (f"; last eval return {last:.1f}" if last is not None else "")
         + (f", random policy {rand:.1f}" if last is not None and rand is not None else "")
     )
-    names = ("config.json", "metrics.jsonl", "curves.png", "tb", "videos", "rollouts", "checkpoints")
+    names = ("config.json", "metrics.jsonl", "summary.json", "curves.png", "tb", "videos", "rollouts", "checkpoints")
     paths = [pathlib.Path(logdir, n) for n in names]
     written = [p.name + "/" * p.is_dir() for p in paths if p.exists()]
     print(f"outputs in {logdir}: {', '.join(written)}")
     print(f"view them: python -m viewer {logdir}")
-    print(json.dumps(summary, allow_nan=False))
+    if not sys.stdout.isatty():  # for a program reading the output; a person has summary.json
+        print(json.dumps(summary, allow_nan=False))
 
 
 if __name__ == "__main__":

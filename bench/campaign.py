@@ -52,7 +52,13 @@ def final_eval(run: pathlib.Path) -> float | None:
 
 
 def seed_dir(agent: str, task: str, seed: int) -> pathlib.Path:
+    """results/dmc100k/AGENT/TASK/seedS/: where a seed's run is kept."""
     return RESULTS / agent / task / f"seed{seed}"
+
+
+def run_name(agent: str, task: str, seed: int) -> str:
+    """A seed's run folder on the card (AGENT__TASK__seedS), whose parts `collect` reads back."""
+    return f"{agent}__{task}__seed{seed}"
 
 
 def cells() -> list[tuple[str, str]]:
@@ -80,7 +86,7 @@ def next_runs(lease: float, sps: float, compile_s: float) -> list[str]:
     """gpu.sh runs-file lines for the missing seeds that can reach 100k frames in the lease."""
     missing = [(a, t, s) for a, t in cells() for s in SEEDS if final_eval(seed_dir(a, t, s)) is None]
     k = max((k for k in range(1, len(missing) + 1) if STEPS / (sps / k) + compile_s <= lease), default=0)
-    runs = [f"{a}__{t}__seed{s} --agent {a} --task {t} --seed {s}" for a, t, s in missing[:k]]
+    runs = [f"{run_name(a, t, s)} --agent {a} --task {t} --seed {s}" for a, t, s in missing[:k]]
     return [f"common: {COMMON}"] + runs if k else []
 
 
@@ -90,13 +96,13 @@ def collect(runs_dir: pathlib.Path) -> list[str]:
     kept = []
     for run in sorted(p for p in runs_dir.iterdir() if p.is_dir() and p.name.count("__") == 2):
         agent, task, seed = run.name.split("__")
-        dest = RESULTS / agent / task / seed
+        dest = seed_dir(agent, task, int(seed.removeprefix("seed")))
         if final_eval(dest) is not None and final_eval(run) is None:
             continue
         dest.mkdir(parents=True, exist_ok=True)
         for name in ("config.json", "metrics.jsonl"):
             shutil.copy(run / name, dest / name)
-        kept.append(f"{agent}/{task}/{seed}: {'done' if final_eval(dest) is not None else 'short'}")
+        kept.append(f"{dest.relative_to(RESULTS)}: {'done' if final_eval(dest) is not None else 'short'}")
     return kept
 
 

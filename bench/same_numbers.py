@@ -55,7 +55,7 @@ def fingerprint(name: str, chunks: int) -> dict:
     for _ in range(chunks):
         carry, summary = tr.run_chunk(carry)
         summaries.append(summary)
-    returns, _, _ = jax.jit(tr.evaluate)(carry, jax.random.PRNGKey(1))
+    returns, _, _ = jax.jit(tr.evaluate)(carry.agent, jax.random.PRNGKey(1))
     digest = hashlib.sha256()
     for leaf in jax.tree.leaves(carry.agent.params):
         digest.update(np.asarray(leaf).tobytes())

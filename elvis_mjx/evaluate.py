@@ -1,13 +1,16 @@
 """Evaluate a trained run's checkpoint: N episodes in parallel, their return as mean ± std.
 
-    python -m elvis_mjx.evaluate RUN_DIR                       # newest verified checkpoint, 10 episodes
+    python -m elvis_mjx.evaluate RUN_DIR                       # newest verified checkpoint, the run's episodes
     python -m elvis_mjx.evaluate RUN_DIR --episodes 20 --checkpoint 50000 --video
 
 Works for every agent (the run's config.json says which). The run's own files are not touched:
 the results go to RUN_DIR/evaluate-STEP/ (or --out): result.json, config.json, rollouts/ (env 0's
 episode, for `python -m viewer RUN_DIR/evaluate-STEP`) and, with --video, videos/. The episodes run
-as the run's own evaluations do: the planner (or actor) in eval mode, no exploration noise. A
-missing run, an unknown step or a checkpoint that fails verification prints one line and exits 2.
+as the run's own evaluations do: the planner (or actor) in eval mode, no exploration noise. At the
+run's own episode count (the default) the evaluation is the program train.py compiled, read from the
+compile cache (only the small programs that set up its carry compile); another --episodes compiles
+its own. A missing run, an unknown step or a checkpoint
+that fails verification prints one line and exits 2.
 """
 
 from __future__ import annotations
@@ -27,7 +30,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m elvis_mjx.evaluate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("run_dir", type=pathlib.Path, help="a train.py run folder (config.json, checkpoints/)")
-    p.add_argument("--episodes", type=int, default=10, help="episodes, run in parallel (default 10)")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="episodes, run in parallel (default: the run's --eval-episodes, whose evaluation program "
+        "train.py compiled and cached; another count compiles its own)",
+    )
     p.add_argument("--checkpoint", type=int, default=None, help="agent step of the checkpoint (default: newest)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the episodes (default 0)")
     p.add_argument(
@@ -43,8 +52,9 @@ class BadInput(Exception):
     pass
 
 
-def load_run(run_dir: pathlib.Path, episodes: int, step: int | None = None, seed_index: int = 0):
-    """(config, trainer, checkpoint step, carry) of a run, set up to evaluate `episodes` at once;
+def load_run(run_dir: pathlib.Path, episodes: int | None, step: int | None = None, seed_index: int = 0):
+    """(config, trainer, checkpoint step, carry) of a run, set up to evaluate `episodes` at once
+    (None: the run's own eval_episodes);
     the replay is neither allocated at its size nor read. Of a multi-seed run, the seed at
     `seed_index`, as a lone run (the config's seed is then that seed's, its seeds 1)."""
     import jax
@@ -57,6 +67,7 @@ def load_run(run_dir: pathlib.Path, episodes: int, step: int | None = None, seed
         cfg = Config.of_run(run_dir)
     except ValueError as err:
         raise BadInput(str(err)) from err
+    episodes = cfg.eval_episodes if episodes is None else episodes
     if episodes < 1:
         raise BadInput("--episodes must be >= 1")
     small = cfg.num_envs * (cfg.train.seq_len + 1)  # the restored replay is not needed: the least that fits
@@ -89,7 +100,7 @@ def load_run(run_dir: pathlib.Path, episodes: int, step: int | None = None, seed
 
 
 def evaluate_run(
-    run_dir: pathlib.Path, episodes: int, step: int | None = None, key=None, log=print, seed_index: int = 0
+    run_dir: pathlib.Path, episodes: int | None, step: int | None = None, key=None, log=print, seed_index: int = 0
 ):
     """(config, checkpoint step, returns [episodes], env 0's records, extra metrics) of one run;
     `key` (default PRNGKey(0)) draws the episodes' starts and the agent's sampling."""
@@ -97,9 +108,9 @@ def evaluate_run(
     import numpy as np
 
     cfg, trainer, got, carry = load_run(run_dir, episodes, step, seed_index)
-    log(f"{run_dir}: {cfg.task} ({cfg.agent}), checkpoint at {got} agent steps, {episodes} episodes")
+    log(f"{run_dir}: {cfg.task} ({cfg.agent}), checkpoint at {got} agent steps, {cfg.eval_episodes} episodes")
     key = jax.random.PRNGKey(0) if key is None else key
-    returns, recs, extra = jax.jit(trainer.evaluate)(carry, key)
+    returns, recs, extra = trainer.evaluate(carry.agent, key)
     recs = jax.tree.map(np.asarray, recs)
     extra = {k: float(np.mean(v)) for k, v in extra.items()}
     return cfg, got, np.asarray(returns), recs, extra

@@ -154,7 +154,7 @@ def cartpole_run(tmp_path_factory):
     cfg = train.resolve_config(args)
     trainer = make_trainer(cfg)
     carry = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
-    returns, shapes, _ = jax.eval_shape(trainer.evaluate, carry, jax.random.PRNGKey(1))
+    returns, shapes, _ = jax.eval_shape(trainer.evaluate, carry.agent, jax.random.PRNGKey(1))
     rng = np.random.default_rng(0)
     t = np.linspace(0.0, 3.0, shapes.obs.shape[0])
 

@@ -3,6 +3,7 @@ checkpoint, key and episode count; outputs for the viewer; bad input exits 2 in 
 
 from __future__ import annotations
 
+import difflib
 import json
 import pathlib
 import subprocess
@@ -33,7 +34,7 @@ def test_evaluate_matches_the_runs_own_eval_and_writes_viewer_outputs(full_run, 
     )
     lam = carry.agent.norms.lam.replace(ucb_on=jax.numpy.bool_(False))
     carry = carry.replace(agent=carry.agent.replace(norms=carry.agent.norms.replace(lam=lam)))
-    returns, recs, _ = jax.jit(trainer.evaluate)(carry, key)
+    returns, recs, _ = jax.jit(trainer.evaluate)(carry.agent, key)
     assert returns.shape == (cfg["eval_episodes"],) and recs.task["qpos"].shape[0] == 25
     np.testing.assert_allclose(float(returns.mean()), logged[-1]["eval/return_mean"], rtol=1e-4)
     np.testing.assert_allclose(float(returns.min()), logged[-1]["eval/return_min"], rtol=1e-4)
@@ -64,3 +65,29 @@ def test_evaluate_bad_input_exits_2_in_one_line(full_run, cache_env, tmp_path):
     r = cli(full_run, "--checkpoint", "150")
     assert r.returncode == 2 and "no checkpoint at step 150" in r.stderr and "have: 100, 200" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_evaluate_at_the_runs_episode_count_is_the_program_train_compiled(full_run):
+    """At its default --episodes, evaluate lowers the very evaluation train.py compiled (the same
+    HLO, so the compile cache holds it): the program reads the agent state alone, not the replay,
+    whose size evaluate shrinks, and takes it replicated however the caller's arrays lie (train's
+    come out of the chunk's program). Another episode count is another program."""
+    import jax
+    from jax.sharding import NamedSharding
+    from jax.sharding import PartitionSpec as PS
+
+    from elvis_mjx import evaluate
+    from elvis_mjx.config import Config
+    from elvis_mjx.training.loop import make_trainer
+
+    run_cfg = Config.of_run(full_run)
+    train = make_trainer(run_cfg.replace(resume=False))
+    key = jax.random.fold_in(jax.random.PRNGKey(run_cfg.seed + 1), 200)
+    cfg, trainer, _, carry = evaluate.load_run(full_run, None, 200)
+    assert cfg.eval_episodes == run_cfg.eval_episodes and cfg.train.replay_capacity < run_cfg.train.replay_capacity
+    split = NamedSharding(train.mesh, PS("data"))
+    placed = jax.tree.map(lambda x: jax.device_put(x, split) if x.ndim else x, carry.agent)
+    ours, theirs = trainer.evaluate.lower(carry.agent, key).as_text(), train.evaluate.lower(placed, key).as_text()
+    assert ours == theirs, "\n".join(difflib.unified_diff(theirs.splitlines(), ours.splitlines(), lineterm="", n=0))
+    _, other, _, _ = evaluate.load_run(full_run, run_cfg.eval_episodes + 1, 200)
+    assert other.evaluate.lower(carry.agent, key).as_text() != theirs

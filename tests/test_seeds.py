@@ -75,7 +75,7 @@ def test_each_seed_of_a_multi_seed_chunk_is_its_lone_run():
     agent, _, metrics = jax.jit(multi.per_seed(multi.update))(carry.agent, carry.replay, key)
     carry = carry.replace(agent=agent)
     keys = multi.per_seed(lambda k: jax.random.fold_in(k, 100))(multi.seed_keys(1))
-    returns, recs, _ = jax.jit(multi.evaluate)(carry, keys)
+    returns, recs, _ = jax.jit(multi.evaluate)(carry.agent, keys)
     returns = np.asarray(returns)  # [seeds, episodes]
     same = []
     for i in range(SEEDS):
@@ -94,7 +94,7 @@ def test_each_seed_of_a_multi_seed_chunk_is_its_lone_run():
                 jax.tree.leaves(mine.agent.params[part]), jax.tree.leaves(c.agent.params[part]), strict=True
             ):
                 _close(a, b, f"seed {i}: {part} parameters", 1e-4 if part == "wm" else 1e-3)
-        r, rec, _ = jax.jit(lone.evaluate)(c, jax.random.fold_in(jax.random.PRNGKey(i + 1), 100))
+        r, rec, _ = jax.jit(lone.evaluate)(c.agent, jax.random.fold_in(jax.random.PRNGKey(i + 1), 100))
         # The same episode starts and first action; the returns of an evaluation's planner episodes
         # can split where two samples' scores tie to rounding and then differ by several percent, so
         # some, not all, agree.

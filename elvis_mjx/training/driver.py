@@ -10,13 +10,16 @@ unstopped one's.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import pathlib
 import signal
-import sys
 import tempfile
 import time
+from typing import Any
 
 from elvis_mjx.io import runlock
+from elvis_mjx.training.progress import Progress
 
 
 class BadInput(Exception):
@@ -207,12 +210,11 @@ class Evaluations:
     (measured once, at this process's first evaluation), the curves, the first seed's video and
     every seed's rollout file. `last` is the last mean return over seeds (nan before the first)."""
 
-    def __init__(self, cfg, trainer, logger, last: float, say=print):
-        import jax
+    def __init__(self, cfg, trainer, logger, last: float, progress: Progress):
 
-        self.cfg, self.trainer, self.logger, self.last, self.say = cfg, trainer, logger, last, say
+        self.cfg, self.trainer, self.logger, self.last, self.progress = cfg, trainer, logger, last, progress
         self.logdir = pathlib.Path(cfg.logdir)
-        self.evaluate = jax.jit(trainer.evaluate)
+        self.evaluate = trainer.evaluate  # jitted
         self.random_return: float | None = None
 
     def __call__(self, carry, step: int):
@@ -225,7 +227,7 @@ class Evaluations:
             rand = jax.jit(trainer.random_return)(jax.random.PRNGKey(cfg.seed + 2))
             self.random_return = float(np.mean(np.asarray(rand)))
         keys = trainer.per_seed(lambda k: jax.random.fold_in(k, step))(trainer.seed_keys(cfg.seed + 1))
-        returns, recs, extra = self.evaluate(carry, keys)
+        returns, recs, extra = self.evaluate(carry.agent, keys)
         returns = np.asarray(returns).reshape(cfg.seeds, -1)  # [seeds, episodes]
         recs = jax.tree.map(lambda x: np.asarray(x) if cfg.seeds > 1 else np.asarray(x)[None], recs)  # [seeds, ...]
         per_seed = returns.mean(1)
@@ -246,7 +248,10 @@ class Evaluations:
         )
         self.write(step, recs, returns)
         spread = f" (seeds {', '.join(f'{r:.1f}' for r in per_seed)})" if cfg.seeds > 1 else f" ± {returns.std():.1f}"
-        self.say(f"eval at {step} agent steps: return {self.last:.1f}{spread}, random policy {self.random_return:.1f}")
+        self.progress.evaluated(self.last)
+        self.progress.write(
+            f"eval at {step} agent steps: return {self.last:.1f}{spread}, random policy {self.random_return:.1f}"
+        )
         return carry
 
     def write(self, step: int, recs, returns) -> None:
@@ -269,28 +274,6 @@ class Evaluations:
                 rollout.write(folder / f"eval_{step:09d}.npz", cfg.task, step, rec, returns[i])
 
 
-def progress_bar(cfg, env_steps: int):
-    """tqdm's bar from `env_steps` to the steps the run trains, or None without --progress."""
-    if not cfg.progress:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=trained_steps(cfg), initial=env_steps, unit="step", dynamic_ncols=True, file=sys.stdout)
-
-
-def show(bar, steps: int, summary: dict, last_eval: float) -> None:
-    if bar is not None:
-        import numpy as np
-
-        bar.update(steps)
-        bar.set_postfix(
-            sps=f"{summary['perf/sps']:.0f}",
-            eval=f"{last_eval:.1f}",
-            wm=f"{np.mean(summary.get('loss/world_model', 0)):.1f}",
-            refresh=False,
-        )
-
-
 def outcome(cfg, carry, last_eval, random_return, t0: float, compile_s: float | None, stopped: str | None) -> dict:
     """run()'s summary of the run."""
     import numpy as np
@@ -308,6 +291,21 @@ def outcome(cfg, carry, last_eval, random_return, t0: float, compile_s: float | 
     }
 
 
+@dataclasses.dataclass(frozen=True)
+class RunContext:
+    """What a run's chunks act through: its config and trainer, the checkpointer, the metrics log,
+    the screen, the evaluations, the stop request and the run's start time."""
+
+    cfg: Any
+    trainer: Any
+    ckpt: Any
+    logger: Any
+    progress: Progress
+    evals: Evaluations
+    stop: StopRequest | None
+    t0: float
+
+
 def _train(cfg, trainer, ckpt, log, stop) -> dict:
     import numpy as np
 
@@ -321,34 +319,37 @@ def _train(cfg, trainer, ckpt, log, stop) -> dict:
         return outcome(cfg, carry, last_eval, None, t0, None, None)
     (logdir / "config.json").write_text(cfg.replace(resume=False).to_json())  # what the run is
     logger = outputs.MetricsLogger(logdir, cfg.tensorboard, purge_step=purge, first_seed=cfg.seed)
-    bar = progress_bar(cfg, env_steps)
-    evals = Evaluations(cfg, trainer, logger, last_eval, say=bar.write if bar is not None else log)
+    progress = Progress(trained_steps(cfg) if cfg.progress else None, env_steps, log)
+    evals = Evaluations(cfg, trainer, logger, last_eval, progress)
     if cfg.eval_every and env_steps // cfg.eval_every > max(last_eval_step, 0) // cfg.eval_every:
         carry = evals(carry, env_steps)  # the evaluation a stop left for the resume
-    carry, compile_s, stopped = chunks(cfg, trainer, carry, ckpt, logger, bar, evals, stop, log, t0)
+    ctx = RunContext(cfg, trainer, ckpt, logger, progress, evals, stop, t0)
+    carry, compile_s, stopped = chunks(ctx, carry)
     env_steps = int(carry.env_steps)
     if not stopped and (not cfg.eval_every or not (logdir / "metrics.jsonl").exists() or np.isnan(evals.last)):
         carry = evals(carry, env_steps)
     if ckpt.latest_step() != env_steps:
         ckpt.save(env_steps, carry)
-    if bar is not None:
-        bar.close()
+    progress.close()
     logger.close()
-    return outcome(cfg, carry, evals.last, evals.random_return, t0, compile_s, stopped)
+    summary = outcome(cfg, carry, evals.last, evals.random_return, t0, compile_s, stopped)
+    (logdir / "summary.json").write_text(json.dumps(summary, allow_nan=False, indent=1) + "\n")
+    return summary
 
 
-def chunks(cfg, trainer, carry, ckpt, logger, bar, evals, stop, log, t0):
+def chunks(ctx: RunContext, carry):
     """Chunk after chunk to the run's end or a stop, each followed by its log row and the evaluation
     and checkpoint that fall due; (carry, the first chunk's seconds, why it stopped or None)."""
     from elvis_mjx.training.cadence import Deadline, Every
 
+    cfg, say = ctx.cfg, ctx.progress.write
     env_steps = int(carry.env_steps)
     eval_due, ckpt_due = Every.after(cfg.eval_every, env_steps), Every.after(cfg.checkpoint_every, env_steps)
-    time_up, steps_per_chunk = Deadline(cfg.time_limit, t0), cfg.chunk_steps * cfg.num_envs
+    time_up, steps_per_chunk = Deadline(cfg.time_limit, ctx.t0), cfg.chunk_steps * cfg.num_envs
     stopped, times, trained = None, [], []
     while env_steps < cfg.steps and not stopped:
         t = time.time()
-        carry, summary = trainer.run_chunk(carry)
+        carry, summary = ctx.trainer.run_chunk(carry)
         times.append(time.time() - t)
         env_steps = int(carry.env_steps)
         summary.update(
@@ -358,22 +359,23 @@ def chunks(cfg, trainer, carry, ckpt, logger, bar, evals, stop, log, t0):
                 "train/replay_ratio": cfg.replay_ratio,
             }
         )
-        logger.log(env_steps, summary)
-        show(bar, steps_per_chunk, summary, evals.last)
+        ctx.logger.log(env_steps, summary)
+        ctx.progress.chunk(steps_per_chunk, summary)
         trained.append(bool(summary.get("train/update_phases", 0)))
         if sum(trained) in (1, 2) and trained[-1] and env_steps < cfg.steps:
-            log(rate_line(cfg, env_steps, times, compiled=sum(trained) == 1))
+            say(rate_line(cfg, env_steps, times, compiled=sum(trained) == 1))
         if env_steps < cfg.steps:
-            stopped = stop.signal if stop is not None and stop.signal else ("time_limit" if time_up.due() else None)
+            asked = ctx.stop.signal if ctx.stop is not None else None
+            stopped = asked or ("time_limit" if time_up.due() else None)
         if eval_due.due(env_steps):
             if stopped:
-                log(f"the evaluation due at {env_steps} agent steps runs first thing after --resume")
+                say(f"the evaluation due at {env_steps} agent steps runs first thing after --resume")
             else:
-                carry = evals(carry, env_steps)
+                carry = ctx.evals(carry, env_steps)
         if ckpt_due.due(env_steps) or env_steps >= cfg.steps:
-            ckpt.save(env_steps, carry)
+            ctx.ckpt.save(env_steps, carry)
         if stopped:
-            log(f"stopping at {env_steps} agent steps ({stopped}); go on with --resume --logdir {cfg.logdir}")
+            say(f"stopping at {env_steps} agent steps ({stopped}); go on with --resume --logdir {cfg.logdir}")
     return carry, (times[0] if times and not cfg.resume else None), stopped
 
 

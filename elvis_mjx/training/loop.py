@@ -9,7 +9,7 @@ Each scan step, for all B envs at once:
 Between chunks (Python): logging, evaluation, checkpoints, videos and rollout files (`train.py`).
 
 `make_trainer(cfg)` returns a `Trainer` of pure functions: `init(key)`, `chunk(carry)`,
-`evaluate(carry, key)`; all state lives in the `TrainCarry` pytree. `Trainer.run_chunk(carry)` is
+`evaluate(carry.agent, key)`; all state lives in the `TrainCarry` pytree. `Trainer.run_chunk(carry)` is
 what a caller steps: the jitted chunk, plus, with `update_placement` host, the update phases that
 fell due during the chunk, run after it as top-level jitted updates (same number, same batches
 from the replay, but after the chunk's last env step rather than interleaved). XLA:CPU runs an
@@ -25,7 +25,8 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
-from jax.sharding import Mesh
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as PS
 
 import tasks
 from elvis_mjx import agents, replay_buffer
@@ -46,7 +47,10 @@ class Trainer:
     mesh: Mesh
     init: Callable  # key (or seed_keys(seed)) -> TrainCarry
     chunk: Callable  # carry -> (carry, chunk.ChunkSummary): chunk_steps loop steps (pure; run_chunk jits it)
-    evaluate: Callable  # (carry, key) -> (returns [E], rollout.Rollout of env 0, task end metrics), each per seed
+    # (carry.agent, key) -> (returns [E], rollout.Rollout of env 0, task end metrics), each per seed;
+    # jitted with its inputs replicated on the mesh: of the agent state alone and not of how a caller's
+    # arrays happen to be placed, so train.py's compiled program is evaluate's (the compile cache)
+    evaluate: Callable
     random_return: Callable  # key -> returns [E] of uniform random actions on the eval envs
     shard: Callable  # carry -> carry placed on the mesh
     replay_bytes: int
@@ -113,7 +117,7 @@ def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
         mesh=mesh,
         init=init,
         chunk=chunk,
-        evaluate=lambda carry, key: per_seed(evaluate)(carry.agent, key),
+        evaluate=jax.jit(per_seed(evaluate), in_shardings=NamedSharding(mesh, PS())),
         random_return=make_random_return(eval_env, task.episode_length, cfg.eval_episodes),
         shard=shard,
         replay_bytes=nbytes,
