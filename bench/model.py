@@ -46,7 +46,7 @@ def update_scan(
     t: int,
     updates: int,
     action_size: int = 6,
-    unroll: int = 1,
+    unroll: int | None = None,
     seeds: int = 1,
     image_size: int = 64,
     conv: str = "auto",
@@ -85,7 +85,7 @@ def measure(
     t: int,
     updates: int,
     action_size: int = 6,
-    unroll: int = 1,
+    unroll: int | None = None,
     seeds: int = 1,
     image_size: int = 64,
     conv: str = "auto",
@@ -101,7 +101,7 @@ def measure(
         preset,
         dtype,
         f"{b}x{t}",
-        unroll,
+        agent.nets.wm.cfg.unroll,
         seeds,
         agent.nets.wm.cfg.conv,
         n_params,
@@ -119,7 +119,9 @@ def main():
     p.add_argument("--dtypes", nargs="*", default=["float32", "bfloat16"])
     p.add_argument("--batch", nargs="*", default=["16x64"], help="BxT shapes")
     p.add_argument("--updates", type=int, default=20)
-    p.add_argument("--unroll", nargs="*", type=int, default=[1], help="scan unroll factors to compare")
+    p.add_argument(
+        "--unroll", nargs="*", type=int, default=[None], help="scan unroll factors to compare (default: the preset's)"
+    )
     p.add_argument("--seeds", nargs="*", type=int, default=[1], help="learners updated at once (vmapped)")
     p.add_argument("--image-size", type=int, default=64, help="frame side (the CPU tests train on 32)")
     p.add_argument("--conv", nargs="*", default=["auto"], help="wm.conv forms to compare (auto: by the seed count)")
