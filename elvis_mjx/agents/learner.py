@@ -159,10 +159,13 @@ def compute_grads(
             lambda ap: actor_critic.actor_loss(nets, ap, params, start, out.norms, k_ac), has_aux=True
         )(params["actor"])
     with jax.named_scope("critics"):
-        post_feats = post_feats if value_grad else jax.lax.stop_gradient(post_feats)
-        (c_loss, c_metrics), (c_grads, feat_grads) = jax.value_and_grad(
-            lambda cp, f: critic_loss(nets, cp, params["slow_critic"], aux, f, batch, k_c), (0, 1), has_aux=True
-        )(params["critic"], post_feats)
+        loss_of = lambda cp, f: critic_loss(nets, cp, params["slow_critic"], aux, f, batch, k_c)  # noqa: E731
+        if value_grad:
+            (c_loss, c_metrics), (c_grads, feat_grads) = jax.value_and_grad(loss_of, (0, 1), has_aux=True)(
+                params["critic"], post_feats
+            )
+        else:
+            (c_loss, c_metrics), c_grads = jax.value_and_grad(loss_of, has_aux=True)(params["critic"], post_feats)
     if value_grad:
         with jax.named_scope("world_model"):
             (wm_grads,) = pullback((jnp.ones_like(wm_loss), feat_grads))

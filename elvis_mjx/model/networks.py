@@ -243,8 +243,14 @@ class LayerNormGRU(nn.Module):
             jnp.concatenate([x, h], -1).astype(self.dtype)
         )
         parts = nn.LayerNorm(dtype=self.dtype)(parts).astype(jnp.float32)
-        reset, cand, update = jnp.split(parts, 3, -1)
-        return _gru_gates(reset, cand, update, h)
+        return _gru_gates(*_gates_by_block(parts, 1, self.size), h)
+
+
+def _gates_by_block(parts, blocks: int, size: int):
+    """(reset, candidate, update) [..., size] from parts [..., 3 size] laid out block by block, each
+    block's three gates of its own size / blocks units."""
+    gates = parts.reshape(parts.shape[:-1] + (blocks, 3, size // blocks))
+    return tuple(gates[..., i, :].reshape(parts.shape[:-1] + (size,)) for i in range(3))
 
 
 def _gru_gates(reset, cand, update, h):
@@ -305,7 +311,4 @@ class BlockGRU(nn.Module):
         x = BlockLinear(self.size, g, dt, name="hidden")(x.reshape(lead + (-1,)))
         x = nn.silu(nn.LayerNorm(dtype=dt, name="hidden_norm")(x))
         parts = BlockLinear(3 * self.size, g, dt, name="gates")(x).astype(jnp.float32)
-        # Each block's parts are (reset, candidate, update) of its own memory.
-        gates = parts.reshape(lead + (g, 3, self.size // g))
-        reset, cand, update = (gates[..., i, :].reshape(lead + (self.size,)) for i in range(3))
-        return _gru_gates(reset, cand, update, h)
+        return _gru_gates(*_gates_by_block(parts, g, self.size), h)
