@@ -11,7 +11,8 @@ from collections.abc import Callable
 class Progress:
     def __init__(self, total: int | None, initial: int, log: Callable[[str], None] = print, file=None):
         """A bar from `initial` to `total` agent steps on `file` (stdout), or none when total is None."""
-        self.log, self.file, self.fields = log, file or sys.stdout, {}
+        self.log, self.file = log, file or sys.stdout
+        self.fields: dict[str, str] = {}
         self.bar = None
         if total is not None:
             from tqdm import tqdm
