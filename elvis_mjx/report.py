@@ -268,7 +268,8 @@ def _figures(runs, tasks, agents, profiles, out: pathlib.Path, reps: int) -> Non
                 continue
             vals = np.array([[r.returns[list(r.frames).index(f)] for f in grid] for r in mine])
             stats = [mean_interval(vals[:, i], reps) for i in range(len(grid))]
-            (line,) = ax.plot(grid, [s[0] for s in stats], marker="o", ms=3, label=f"{a} ({len(mine)} runs)")
+            label = f"{a} ({len(mine)} run{'s' * (len(mine) != 1)})"
+            (line,) = ax.plot(grid, [s[0] for s in stats], marker="o", ms=3, label=label)
             ax.fill_between(grid, [s[1] for s in stats], [s[2] for s in stats], alpha=0.2, color=line.get_color())
         for name in anchors.NAMES:
             c = anchors.curve(name, t)
