@@ -9,8 +9,8 @@ episode, for `python -m viewer RUN_DIR/evaluate-STEP`) and, with --video, videos
 as the run's own evaluations do: the planner (or actor) in eval mode, no exploration noise. At the
 run's own episode count (the default) the evaluation is the program train.py compiled, read from the
 compile cache (only the small programs that set up its carry compile); another --episodes compiles
-its own. A missing run, an unknown step or a checkpoint
-that fails verification prints one line and exits 2.
+its own. A missing run, an unknown step or a checkpoint that fails verification prints one line and
+exits 2.
 """
 
 from __future__ import annotations

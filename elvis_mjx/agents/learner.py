@@ -171,7 +171,7 @@ def compute_grads(
             (wm_grads,) = pullback((jnp.ones_like(wm_loss), feat_grads))
     return out.replace(
         loss={**out.loss, "actor": a_loss, "critic": c_loss},
-        grads={**out.grads, "wm": wm_grads if value_grad else out.grads["wm"], "actor": a_grads, "critic": c_grads},
+        grads={**out.grads, "wm": wm_grads, "actor": a_grads, "critic": c_grads},
         metrics={**out.metrics, **aux.metrics, **c_metrics},
         norms=out.norms.replace(ret=aux.ret_scale),
     )

@@ -17,6 +17,7 @@ from typing import ClassVar
 
 OPTIMIZERS = ("adam", "laprop")  # elvis_mjx.model.optim's
 CONV_FORMS = ("auto", "xla", "matmul")  # elvis_mjx.model.networks.conv2d's, and auto
+TWO_HOT_SPACES = ("symlog", "raw")  # elvis_mjx.model.networks.TwoHot's
 
 
 def _check_optimiser(section) -> None:
@@ -136,8 +137,8 @@ class WorldModelConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.deter % self.blocks:
             raise ValueError(f"deter ({self.deter}) must be a multiple of blocks ({self.blocks})")
-        if self.two_hot not in ("symlog", "raw"):
-            raise ValueError(f"two_hot must be symlog or raw, got {self.two_hot!r}")
+        if self.two_hot not in TWO_HOT_SPACES:
+            raise ValueError(f"two_hot must be one of {', '.join(TWO_HOT_SPACES)}, got {self.two_hot!r}")
         if self.conv not in CONV_FORMS:
             raise ValueError(f"conv must be one of {', '.join(CONV_FORMS)}, got {self.conv!r}")
         if self.image_size < 16 or self.image_size % 16:
@@ -292,7 +293,6 @@ class TDMPC2Config:
     channels: int = 32  # encoder conv channels (latent = 4 * 4 * channels = 512)
     simnorm_dim: int = 8  # SimNorm group size
     hidden: int = 512  # MLP width
-    prior_layers: int = 1  # hidden layers of the prior's MLP (the reference 1; DreamerV3 2)
     num_q: int = 5  # Q heads
     num_bins: int = 101  # two-hot bins for reward and value
     vmax: float = 10.0  # bins span [-vmax, vmax] in symlog space

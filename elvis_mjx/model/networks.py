@@ -11,6 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import linen as nn
 
+from elvis_mjx.config.sections import TWO_HOT_SPACES
+
 
 def symlog(x):
     return jnp.sign(x) * jnp.log1p(jnp.abs(x))
@@ -44,10 +46,9 @@ class TwoHot:
             return symexp(jnp.sum(probs * self.bins, -1))
         # Bins paired from the middle out: raw bins reach ±5e8, and a left-to-right float32 sum of
         # uniform probabilities over them is far from 0 (DreamerV3 sums them so too).
-        pb, m = probs * self.bins, len(self.bins) // 2
-        return pb[..., m : len(self.bins) - m].sum(-1) + (pb[..., :m][..., ::-1] + pb[..., len(self.bins) - m :]).sum(
-            -1
-        )
+        pb, n = probs * self.bins, len(self.bins)
+        low, mid, high = pb[..., : n // 2], pb[..., n // 2 : n - n // 2], pb[..., n - n // 2 :]
+        return mid.sum(-1) + (low[..., ::-1] + high).sum(-1)
 
     def target(self, x):
         """Two-hot encoding [..., num_bins] of x between its two neighbouring bins (in `space`)."""
@@ -62,9 +63,6 @@ class TwoHot:
         """Cross-entropy of logits [..., bins] against two-hot(x) [...]."""
         logp = jax.nn.log_softmax(logits.astype(jnp.float32), -1)
         return -jnp.sum(jax.lax.stop_gradient(self.target(x)) * logp, -1)
-
-
-TWO_HOT_SPACES = ("symlog", "raw")
 
 
 class MLP(nn.Module):

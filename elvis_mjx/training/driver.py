@@ -211,10 +211,8 @@ class Evaluations:
     every seed's rollout file. `last` is the last mean return over seeds (nan before the first)."""
 
     def __init__(self, cfg, trainer, logger, last: float, progress: Progress):
-
         self.cfg, self.trainer, self.logger, self.last, self.progress = cfg, trainer, logger, last, progress
         self.logdir = pathlib.Path(cfg.logdir)
-        self.evaluate = trainer.evaluate  # jitted
         self.random_return: float | None = None
 
     def __call__(self, carry, step: int):
@@ -227,7 +225,7 @@ class Evaluations:
             rand = jax.jit(trainer.random_return)(jax.random.PRNGKey(cfg.seed + 2))
             self.random_return = float(np.mean(np.asarray(rand)))
         keys = trainer.per_seed(lambda k: jax.random.fold_in(k, step))(trainer.seed_keys(cfg.seed + 1))
-        returns, recs, extra = self.evaluate(carry.agent, keys)
+        returns, recs, extra = trainer.evaluate(carry.agent, keys)  # jitted (Trainer.evaluate)
         returns = np.asarray(returns).reshape(cfg.seeds, -1)  # [seeds, episodes]
         recs = jax.tree.map(lambda x: np.asarray(x) if cfg.seeds > 1 else np.asarray(x)[None], recs)  # [seeds, ...]
         per_seed = returns.mean(1)

@@ -47,4 +47,7 @@ class Progress:
     def _show(self, steps: int) -> None:
         if self.bar is not None:
             self.bar.set_postfix(self.fields, refresh=False)
-            self.bar.update(steps) if steps else self.bar.refresh()
+            if steps:
+                self.bar.update(steps)
+            else:
+                self.bar.refresh()
