@@ -260,8 +260,11 @@ def report(summary: dict) -> None:
     names = ("config.json", "metrics.jsonl", "summary.json", "curves.png", "tb", "videos", "rollouts", "checkpoints")
     paths = [pathlib.Path(logdir, n) for n in names]
     written = [p.name + "/" * p.is_dir() for p in paths if p.exists()]
+    # a sweep's points, each its folder (elvis_mjx.io.outputs.Points)
+    written += sorted(p.name + "/" for p in pathlib.Path(logdir).glob("*=*") if p.is_dir())
     print(f"outputs in {logdir}: {', '.join(written)}")
-    print(f"view them: python -m viewer {logdir}")
+    points = [p for p in written if "=" in p]
+    print(f"view them: python -m viewer {pathlib.Path(logdir, points[0]) if points else logdir}")
     if not sys.stdout.isatty():  # for a program reading the output; a person has summary.json
         print(json.dumps(summary, allow_nan=False))
 

@@ -40,7 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", type=int, default=None, help="agent step of the checkpoint (default: newest)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the episodes (default 0)")
     p.add_argument(
-        "--seed-index", type=int, default=0, help="which run of a multi-seed run (--seeds N): 0 to N-1 (default 0)"
+        "--seed-index", type=int, default=0, help="which run of a multi-seed run (--seeds N): 0 to N-1; of a sweep (--sweep), runs are point-major: "
+        "run r is point r // N, seed r %% N (default 0)"
     )
     p.add_argument("--video", action="store_true", help="also write env 0's episode as an mp4")
     p.add_argument("--out", type=pathlib.Path, default=None, help="output folder (default RUN_DIR/evaluate-STEP)")
@@ -56,7 +57,8 @@ def load_run(run_dir: pathlib.Path, episodes: int | None, step: int | None = Non
     """(config, trainer, checkpoint step, carry) of a run, set up to evaluate `episodes` at once
     (None: the run's own eval_episodes);
     the replay is neither allocated at its size nor read. Of a multi-seed run, the seed at
-    `seed_index`, as a lone run (the config's seed is then that seed's, its seeds 1)."""
+    `seed_index`, as a lone run (the config's seed is then that seed's, its seeds 1; of a sweep, the
+    run's point's settings)."""
     import jax
 
     from elvis_mjx.config import Config
@@ -89,13 +91,13 @@ def load_run(run_dir: pathlib.Path, episodes: int | None, step: int | None = Non
     finally:
         ckpt.close()
     try:
-        carry = select_seed(carry, seed_index, cfg.seeds)
+        carry = select_seed(carry, seed_index, cfg.runs)
     except ValueError as err:
         raise BadInput(str(err)) from err
-    if cfg.seeds > 1:  # the chosen seed alone, as the lone run it stands for
-        cfg = cfg.replace(seed=cfg.seed + seed_index, seeds=1)
+    if cfg.runs > 1:  # the chosen run alone, as the lone run it stands for (its settings in its config)
+        cfg = cfg.lone(seed_index)
         trainer = make_trainer(cfg)
-        carry = trainer.shard(carry)
+        carry = trainer.shard(carry.replace(agent=carry.agent.replace(settings={})))
     return cfg, trainer, got, carry
 
 

@@ -75,12 +75,17 @@ def episode_max(task: str, env: dict) -> tuple[float, str]:
 
 def load(path: pathlib.Path) -> list[Run]:
     """The runs of a train.py run folder: one, or one per seed of a multi-seed run (--seeds N, whose
-    metrics rows hold each seed's value under row["seeds"]); ValueError naming what is missing."""
+    metrics rows hold each seed's value under row["seeds"]), or of a sweep's every point (--sweep:
+    its LOGDIR/SETTING=VALUE/ folders); ValueError naming what is missing."""
     path = pathlib.Path(path)
     if not (path / "config.json").exists():
         raise ValueError(f"{path} is not a run folder (no config.json)")
     text = (path / "config.json").read_text()
     cfg = json.loads(text)
+    if cfg.get("sweep"):
+        from elvis_mjx.io.outputs import Points
+
+        return [run for folder in Points.of(Config.from_json(text).replace(logdir=str(path))).folders for run in load(folder)]
     try:
         flat = Config.from_json(text).flat()
     except (ValueError, TypeError) as err:

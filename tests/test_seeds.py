@@ -60,7 +60,7 @@ def test_each_seed_of_a_multi_seed_chunk_is_its_lone_run():
     from elvis_mjx.training.loop import make_trainer, select_seed
 
     lone, multi = make_trainer(_cfg(*LATE)), make_trainer(_cfg(*LATE, f"--seeds={SEEDS}"))
-    assert multi.seeds == SEEDS and lone.seeds == 1
+    assert multi.runs == SEEDS and lone.runs == 1
     carry = multi.shard(jax.jit(multi.init)(multi.seed_keys(0)))
     for i in range(SEEDS):  # the initial state of each seed is its lone run's, exactly
         mine = select_seed(carry, i, SEEDS)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from elvis_mjx.agents import dreamerv3, elvis, tdmpc2
+from elvis_mjx.agents import dreamerv3, elvis, swept, tdmpc2
 
 if TYPE_CHECKING:
     from elvis_mjx.agents.base import Agent
@@ -27,8 +27,9 @@ def defaults(name: str) -> dict:
 
 
 def make(cfg, task) -> Agent:
-    """The agent `cfg.agent` for `task`."""
-    return _module(cfg.agent).make(cfg, task)
+    """The agent `cfg.agent` for `task` (with --sweep, each run's at its own point: agents.swept)."""
+    build = _module(cfg.agent).make
+    return swept.make(cfg, task, build) if cfg.sweep else build(cfg, task)
 
 
 __all__ = ["REGISTRY", "defaults", "make"]

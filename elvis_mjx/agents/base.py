@@ -41,6 +41,8 @@ class AgentState(struct.PyTreeNode, Generic[NormsT]):
     norms: NormsT
     updates: jax.Array  # int32 [] successful updates
     skipped: jax.Array  # int32 [] updates skipped for a non-finite loss
+    # {dotted path: f32 []}: the settings a sweep varies, this run's (elvis_mjx.agents.swept); empty otherwise
+    settings: dict[str, jax.Array] = struct.field(default_factory=dict)
 
 
 Metrics = dict[str, jax.Array]  # {name: f32 []}: what an update reports for the log (docs/METRICS.md)
@@ -147,6 +149,7 @@ def guarded_step(state: AgentState, grads, loss, params, opt, norms) -> tuple[Ag
         norms=pick(norms, state.norms),
         updates=state.updates + finite.astype(jnp.int32),
         skipped=state.skipped + (~finite).astype(jnp.int32),
+        settings=state.settings,
     )
     return new_state, finite
 

@@ -26,6 +26,7 @@ import dataclasses
 import functools
 import inspect
 import io
+import itertools
 import json
 import pathlib
 import textwrap
@@ -39,6 +40,8 @@ from elvis_mjx.config.sections import (
     TDMPC2Config,
     TrainConfig,
     WorldModelConfig,
+    checking,
+    unchecked,
 )
 from tasks.config import EnvConfig
 
@@ -58,6 +61,11 @@ class Config:
     """independent runs of the task in one compiled program (vmapped: their own parameters, optimiser
     states, replay, envs and keys); run i has the PRNG stream of a lone run with --seed seed + i;
     --num-envs is per seed"""
+    sweep: str = ""
+    """settings swept in one compiled program, each value a run of its own on the seeds' vmapped axis
+    (`ac.entropy=0.3,3e-4`; several settings, separated by spaces, run every combination; each
+    with --seeds runs): each point's config.json and metrics in LOGDIR/SETTING=VALUE/; only numbers
+    that the jitted program computes with (elvis_mjx.config.SWEEPABLE), not shapes or switches"""
     logdir: str = ""
     """output folder (config, metrics, checkpoints, videos, rollouts); empty = a new one per run,
     runs/TASK-AGENT-PRESET-YYYYmmdd-HHMMSS"""
@@ -83,6 +91,8 @@ class Config:
     tdmpc2: TDMPC2Config = field(default_factory=TDMPC2Config)
 
     def __post_init__(self):
+        if not checking():
+            return
         errors = []
         if self.num_envs <= 0:
             errors.append(f"num_envs must be positive, got {self.num_envs}")
@@ -100,6 +110,54 @@ class Config:
             )
         if errors:
             raise ValueError("; ".join(errors))
+        self._check_sweep()
+
+    def _check_sweep(self) -> None:
+        """ValueError in one line for a sweep that cannot run: its syntax, a setting that is not a
+        number of the program, fewer than two values, a value its setting refuses."""
+        if not self.sweep:
+            return
+        swept = parse_sweep(self.sweep)
+        for path, values in swept:
+            if path not in paths():
+                raise ValueError(f"--sweep: unknown setting {path}{_hint(path)}")
+            if path not in SWEEPABLE:
+                why = "use --seeds" if path == "seed" else "a shape, a switch or the run's own, not a number it computes with"
+                raise ValueError(f"--sweep cannot vary {path}: {why} (sweepable: {', '.join(sorted(SWEEPABLE))})")
+            if len(set(values)) < 2 or len(set(values)) != len(values):
+                raise ValueError(f"--sweep {path}: give two or more different values (one value is --{path} VALUE)")
+        if len({p for p, _ in swept}) != len(swept):
+            raise ValueError("--sweep names a setting twice")
+        for point in self.points():
+            try:
+                self.replace(sweep="").set(point)
+            except ValueError as err:
+                raise ValueError(f"--sweep {point_name(point)}: {err}") from None
+
+    # -- a sweep's runs
+    def points(self) -> list[dict[str, float]]:
+        """Every combination of the swept values ({dotted path: value}; [{}] without --sweep), the
+        first setting's values varying slowest."""
+        swept = parse_sweep(self.sweep)
+        return [dict(zip([p for p, _ in swept], vs, strict=True)) for vs in itertools.product(*[v for _, v in swept])]
+
+    @property
+    def runs(self) -> int:
+        """Runs in the program: seeds x sweep points; run r is point r // seeds with seed seed + r % seeds."""
+        return self.seeds * len(self.points())
+
+    def point(self, values: Mapping[str, object]) -> Config:
+        """The config of one point of the sweep: its values set, no sweep left."""
+        return self.replace(sweep="").set(values)
+
+    def lone(self, run: int) -> Config:
+        """The lone run that run `run` of the program stands for: its point, seed seed + run % seeds."""
+        return self.point(self.points()[run // self.seeds]).replace(seed=self.seed + run % self.seeds, seeds=1)
+
+    def at(self, values: Mapping[str, object]) -> Config:
+        """`point` unchecked, for values that are JAX tracers (a swept run's agent, built while jitted)."""
+        with unchecked():
+            return self.point(values)
 
     # -- derived
     @property
@@ -166,6 +224,41 @@ class Config:
 
 
 SECTIONS = tuple(f.name for f in dataclasses.fields(Config) if dataclasses.is_dataclass(f.default_factory))
+
+# Settings a sweep may vary: numbers that the jitted program only computes with, so that each run
+# can carry its own as an array (tests/test_sweep.py traces the agents with all of them traced).
+SWEEPABLE = frozenset(
+    {
+        "wm.lr", "wm.kl_free", "wm.dyn_scale", "wm.rep_scale", "wm.unimix", "wm.clip",
+        "ac.lr", "ac.entropy", "ac.rho", "ac.lambda_fixed", "ac.lambda_min", "ac.lambda_max", "ac.ucb_beta",
+        "ac.ucb_after_return", "ac.norm_rate", "ac.slow_critic_rate", "ac.slowreg", "ac.return_norm_rate",
+        "ac.clip", "ac.min_std", "ac.max_std",
+        "planner.temperature", "planner.uncertainty_bonus", "planner.bonus_depth", "planner.min_std",
+        "planner.max_std",
+        "tdmpc2.lr", "tdmpc2.entropy_coef", "tdmpc2.tau", "tdmpc2.temperature", "tdmpc2.consistency_coef",
+        "tdmpc2.reward_coef", "tdmpc2.value_coef", "tdmpc2.grad_clip", "tdmpc2.rho",
+    }
+)  # fmt: skip
+
+
+def parse_sweep(text: str) -> list[tuple[str, tuple[float, ...]]]:
+    """[(dotted path, values)] of a --sweep ("ac.entropy=0.3,3e-4 wm.lr=1e-4,3e-4"); ValueError in
+    one line for text that is not of that form."""
+    out = []
+    for item in text.split():
+        path, eq, values = item.partition("=")
+        try:
+            out.append((path.replace("-", "_"), tuple(float(v) for v in values.split(","))))
+        except ValueError:
+            eq = ""
+        if not eq or not path:
+            raise ValueError(f"--sweep {item!r}: expected SETTING=VALUE,VALUE[,...] (e.g. ac.entropy=0.3,3e-4)")
+    return out
+
+
+def point_name(values: Mapping[str, float]) -> str:
+    """A sweep point's folder name: "ac.entropy=0.0003" (",".join of them for several settings)."""
+    return ",".join(f"{p}={v:g}" for p, v in values.items())
 
 
 @dataclasses.dataclass(frozen=True)

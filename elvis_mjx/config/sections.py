@@ -12,12 +12,32 @@ The `env` section is tasks.config.EnvConfig.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from typing import ClassVar
 
 OPTIMIZERS = ("adam", "laprop")  # elvis_mjx.model.optim's
 CONV_FORMS = ("auto", "xla", "matmul")  # elvis_mjx.model.networks.conv2d's, and auto
 TWO_HOT_SPACES = ("symlog", "raw")  # elvis_mjx.model.networks.TwoHot's
+
+
+_CHECKS = [True]
+
+
+@contextlib.contextmanager
+def unchecked():
+    """Configs made inside skip their checks: a swept run's agent is built at traced values
+    (elvis_mjx.agents.swept), each of which was checked as a number when the sweep was read."""
+    _CHECKS.append(False)
+    try:
+        yield
+    finally:
+        _CHECKS.pop()
+
+
+def checking() -> bool:
+    """Whether a config made now checks its values (not inside `unchecked`)."""
+    return _CHECKS[-1]
 
 
 def _check_optimiser(section) -> None:
@@ -61,6 +81,8 @@ class TrainConfig:
     every update, as the reference's update_latents_inplace); false: windows start from a zero belief"""
 
     def __post_init__(self):
+        if not checking():
+            return
         for name in ("batch_size", "seq_len", "train_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -129,6 +151,8 @@ class WorldModelConfig:
     warmup: int = 0  # updates over which the learning rate ramps up from 0 (0 = none; DreamerV3 1000)
 
     def __post_init__(self):
+        if not checking():
+            return
         _check_optimiser(self)
         if self.dtype not in ("float32", "bfloat16"):
             raise ValueError(f"dtype must be float32 or bfloat16, got {self.dtype!r}")
@@ -199,6 +223,8 @@ class ActorCriticConfig:
     warmup: int = 0  # updates over which the learning rates ramp up from 0 (0 = none; DreamerV3 1000)
 
     def __post_init__(self):
+        if not checking():
+            return
         _check_optimiser(self)
         if self.lambda_mode not in ("ucb", "fixed"):
             raise ValueError(f"lambda_mode must be 'ucb' or 'fixed', got {self.lambda_mode!r}")
@@ -260,6 +286,8 @@ class PlannerConfig:
     std at its first step, the reference's; 0 = none)"""
 
     def __post_init__(self):
+        if not checking():
+            return
         for name in ("horizon", "modes", "samples", "iterations"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -319,6 +347,8 @@ class TDMPC2Config:
     max_std: float = 2.0  # largest MPPI std
 
     def __post_init__(self):
+        if not checking():
+            return
         if not 0 < self.num_elites <= self.num_samples or self.num_pi_trajs >= self.num_samples:
             raise ValueError("need 0 < num_elites <= num_samples and num_pi_trajs < num_samples")
         if self.horizon < 1 or self.frames < 1 or self.num_q < 2:

@@ -6,6 +6,7 @@ returns), `loss/` (loss terms), `perf/` (throughput); docs/METRICS.md explains e
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import pathlib
@@ -53,6 +54,56 @@ class MetricsLogger:
     def close(self):
         if self.writer is not None:
             self.writer.close()
+
+
+@dataclasses.dataclass(frozen=True)
+class Points:
+    """Where a program's runs write their outputs: the logdir itself, or with --sweep one folder a
+    point (LOGDIR/SETTING=VALUE/), each holding its point's config.json, metrics.jsonl, curves,
+    videos and rollouts as a run of `seeds` seeds would (the program's config.json and checkpoints
+    stay in the logdir). Run r of the program is point r // seeds."""
+
+    folders: tuple[pathlib.Path, ...]
+    names: tuple[str, ...]  # each point's SETTING=VALUE ("" without a sweep)
+    seeds: int
+
+    @classmethod
+    def of(cls, cfg) -> Points:
+        from elvis_mjx.config import point_name
+
+        logdir = pathlib.Path(cfg.logdir)
+        if not cfg.sweep:
+            return cls((logdir,), ("",), cfg.seeds)
+        names = tuple(point_name(p) for p in cfg.points())
+        return cls(tuple(logdir / n for n in names), names, cfg.seeds)
+
+    def runs(self, point: int) -> range:
+        """The program's runs of one point."""
+        return range(point * self.seeds, (point + 1) * self.seeds)
+
+    def part(self, values: dict, point: int) -> dict:
+        """The values of one point's runs: a per-run list cut to its seeds (a list when seeds > 1,
+        else a float); values shared by all runs (floats) as they are."""
+        cut = lambda v: [v[r] for r in self.runs(point)] if self.seeds > 1 else v[point * self.seeds]  # noqa: E731
+        return {k: cut(v) if isinstance(v, list | tuple) and len(self.folders) > 1 else v for k, v in values.items()}
+
+
+class PointLogs:
+    """A MetricsLogger per point (Points): log(step, metrics of all runs) writes each its part."""
+
+    def __init__(self, points: Points, tensorboard: bool, purge_step: int | None, first_seed: int):
+        self.points = points
+        for folder in points.folders:
+            folder.mkdir(parents=True, exist_ok=True)
+        self.loggers = [MetricsLogger(f, tensorboard, purge_step, first_seed) for f in points.folders]
+
+    def log(self, step: int, metrics: dict) -> None:
+        for i, logger in enumerate(self.loggers):
+            logger.log(step, self.points.part(metrics, i))
+
+    def close(self) -> None:
+        for logger in self.loggers:
+            logger.close()
 
 
 def read_metrics(path: pathlib.Path) -> list[dict]:

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from elvis_mjx import replay_buffer
+from elvis_mjx.agents import swept
 from elvis_mjx.agents.base import Agent, AgentState
 from elvis_mjx.config import Config
 from elvis_mjx.training.updates import Updates
@@ -34,8 +35,8 @@ class TrainCarry(struct.PyTreeNode):
 
 
 def make_init(cfg: Config, env: BatchedEnv, agent: Agent, new_replay: Callable, per_seed: Callable) -> Callable:
-    """init(key [2], or keys [seeds, 2]) -> TrainCarry: each seed's state as its lone run's, the
-    counters (agent steps, loop steps, pretrained) once for all."""
+    """init(key [2], or keys [runs, 2]) -> TrainCarry: each run's state as its lone run's (a sweep's
+    runs with their own settings), the counters (agent steps, loop steps, pretrained) once for all."""
     n_pretrain = cfg.pretrain_update_count
 
     def init_one(key) -> TrainCarry:
@@ -53,8 +54,10 @@ def make_init(cfg: Config, env: BatchedEnv, agent: Agent, new_replay: Callable, 
 
     def init(key) -> TrainCarry:
         carry = per_seed(init_one)(key)
-        if cfg.seeds > 1:
+        if cfg.runs > 1:
             carry = carry.replace(env_steps=jnp.int32(0), loop_steps=jnp.int32(0), pretrained=carry.pretrained[0])
+        if cfg.sweep:
+            carry = carry.replace(agent=carry.agent.replace(settings=swept.run_settings(cfg)))
         return carry
 
     return init
@@ -185,7 +188,7 @@ def make_chunk(
     """chunk(carry) -> (carry, ChunkSummary): `cfg.chunk_steps` loop steps in one `lax.scan`; with
     host updates the update phases due are only counted (run_chunk runs them after the scan).
 
-    With `cfg.seeds` > 1 the per-seed work (envs, acting, replay, updates) is vmapped over the seed
+    With `cfg.runs` > 1 (seeds, sweep points) the per-seed work (envs, acting, replay, updates) is vmapped over the seed
     axis, while the schedule (seed phase, update phases) is decided once for all seeds
     from the shared counters: every seed's replay fills in step with the others, so the decisions
     stay `lax.cond`s (vmapping a cond on a per-seed predicate would run both branches)."""
@@ -195,7 +198,7 @@ def make_chunk(
 
     def schedule(carry: TrainCarry, replay: replay_buffer.Replay) -> Schedule:
         size = per_seed(replay_buffer.size)(replay)
-        size = size[0] if cfg.seeds > 1 else size  # the same for every seed
+        size = size[0] if cfg.runs > 1 else size  # the same for every seed
         # Random acting goes on until the pretraining has run (between chunks: make_run_chunk).
         seed_phase = (carry.env_steps < cfg.train.seed_steps) | ~carry.pretrained
         should_train = (

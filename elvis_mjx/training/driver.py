@@ -19,6 +19,7 @@ import time
 from typing import Any
 
 from elvis_mjx.io import runlock
+from elvis_mjx.io.outputs import Points
 from elvis_mjx.training.progress import Progress
 
 
@@ -57,12 +58,14 @@ def build_trainer(cfg, log=print, given: frozenset[str] = frozenset()):
         trainer = make_trainer(cfg)
     except (ValueError, MemoryError, AssetError) as err:
         raise BadInput(str(err)) from err
+    each = "run" if cfg.sweep else "seed"
     log(
         f"task {cfg.task}: "
+        + (f"{len(cfg.points())} sweep points ({'; '.join(Points.of(cfg).names)}) x " if cfg.sweep else "")
         + (f"{cfg.seeds} seeds ({cfg.seed} to {cfg.seed + cfg.seeds - 1}) x " if cfg.seeds > 1 else "")
         + f"{cfg.num_envs} envs on {len(trainer.mesh.devices)} {jax.devices()[0].platform} device(s); "
-        f"replay {cfg.train.replay_capacity} transitions{' per seed' if cfg.seeds > 1 else ''} = "
-        f"{trainer.replay_bytes / 2**20:.0f} MiB on device{' for all seeds' if cfg.seeds > 1 else ''}; "
+        f"replay {cfg.train.replay_capacity} transitions{f' per {each}' if cfg.runs > 1 else ''} = "
+        f"{trainer.replay_bytes / 2**20:.0f} MiB on device{f' for all {each}s' if cfg.runs > 1 else ''}; "
         f"{cfg.updates_per_step:g} updates of {cfg.train.batch_size} x {cfg.train.seq_len} per agent step "
         f"(replay ratio {cfg.replay_ratio:.0f}); "
         f"updates {'after each chunk (host)' if trainer.host_updates else 'inside the chunk scan'}"
@@ -197,22 +200,26 @@ def restore(cfg, trainer, ckpt, log):
     log(f"resumed from checkpoint at {step} agent steps")
     # Rows past the checkpoint describe training that is about to be redone: cut them, so the
     # files hold each step once (TensorBoard drops them from its older event files by purge_step).
-    rows, dropped = outputs.cut_metrics(pathlib.Path(cfg.logdir) / "metrics.jsonl", step)
-    if dropped:
-        log(f"metrics.jsonl cut back to step {step} ({dropped} rows after the checkpoint removed)")
-    evals = [r for r in rows if "eval/return_mean" in r]
-    last, at = (evals[-1]["eval/return_mean"], evals[-1]["step"]) if evals else (float("nan"), -1)
-    return carry, last, at, step + 1
+    lasts = []
+    for folder in Points.of(cfg).folders:
+        rows, dropped = outputs.cut_metrics(folder / "metrics.jsonl", step)
+        if dropped:
+            log(f"{folder / 'metrics.jsonl'} cut back to step {step} ({dropped} rows after the checkpoint removed)")
+        evals = [r for r in rows if "eval/return_mean" in r]
+        lasts.append((evals[-1]["eval/return_mean"], evals[-1]["step"]) if evals else (float("nan"), -1))
+    last = sum(x for x, _ in lasts) / len(lasts)  # the mean over the points' (each over its seeds)
+    return carry, last, lasts[0][1], step + 1
 
 
 class Evaluations:
-    """A run's evaluations: every seed's episodes, their returns logged beside the random policy's
-    (measured once, at this process's first evaluation), the curves, the first seed's video and
-    every seed's rollout file. `last` is the last mean return over seeds (nan before the first)."""
+    """A run's evaluations: every run's episodes (each seed's, of each sweep point), their returns
+    logged beside the random policy's (measured once, at this process's first evaluation), and in
+    each point's folder the curves, its first seed's video and every seed's rollout file. `last` is
+    the last mean return over all runs (nan before the first)."""
 
     def __init__(self, cfg, trainer, logger, last: float, progress: Progress):
         self.cfg, self.trainer, self.logger, self.last, self.progress = cfg, trainer, logger, last, progress
-        self.logdir = pathlib.Path(cfg.logdir)
+        self.points = Points.of(cfg)
         self.random_return: float | None = None
 
     def __call__(self, carry, step: int):
@@ -226,26 +233,30 @@ class Evaluations:
             self.random_return = float(np.mean(np.asarray(rand)))
         keys = trainer.per_seed(lambda k: jax.random.fold_in(k, step))(trainer.seed_keys(cfg.seed + 1))
         returns, recs, extra = trainer.evaluate(carry.agent, keys)  # jitted (Trainer.evaluate)
-        returns = np.asarray(returns).reshape(cfg.seeds, -1)  # [seeds, episodes]
-        recs = jax.tree.map(lambda x: np.asarray(x) if cfg.seeds > 1 else np.asarray(x)[None], recs)  # [seeds, ...]
-        per_seed = returns.mean(1)
-        self.last = float(per_seed.mean())
-        carry = trainer.note_eval(carry, per_seed if cfg.seeds > 1 else self.last)
-        stat = lambda v: v.tolist() if cfg.seeds > 1 else float(v[0])  # noqa: E731 - one value per seed
+        returns = np.asarray(returns).reshape(cfg.runs, -1)  # [runs, episodes]
+        recs = jax.tree.map(lambda x: np.asarray(x) if cfg.runs > 1 else np.asarray(x)[None], recs)  # [runs, ...]
+        per_run = returns.mean(1)
+        self.last = float(per_run.mean())
+        carry = trainer.note_eval(carry, per_run if cfg.runs > 1 else self.last)
+        stat = lambda v: v.tolist() if cfg.runs > 1 else float(v[0])  # noqa: E731 - one value per run
         self.logger.log(
             step,
             {
-                "eval/return_mean": stat(per_seed),
+                "eval/return_mean": stat(per_run),
                 "eval/return_std": stat(returns.std(1)),
                 "eval/return_min": stat(returns.min(1)),
                 "eval/return_max": stat(returns.max(1)),
                 "eval/random_return": self.random_return,
                 "perf/eval_seconds": time.time() - t,
-                **{f"eval/{k}": stat(np.asarray(v).reshape(cfg.seeds, -1).mean(1)) for k, v in extra.items()},
+                **{f"eval/{k}": stat(np.asarray(v).reshape(cfg.runs, -1).mean(1)) for k, v in extra.items()},
             },
         )
         self.write(step, recs, returns)
-        spread = f" (seeds {', '.join(f'{r:.1f}' for r in per_seed)})" if cfg.seeds > 1 else f" ± {returns.std():.1f}"
+        if cfg.sweep:
+            each = [f"{n} {per_run[list(self.points.runs(i))].mean():.1f}" for i, n in enumerate(self.points.names)]
+            spread = f" ({'; '.join(each)})"
+        else:
+            spread = f" (seeds {', '.join(f'{r:.1f}' for r in per_run)})" if cfg.seeds > 1 else f" ± {returns.std():.1f}"
         self.progress.evaluated(self.last)
         self.progress.write(
             f"eval at {step} agent steps: return {self.last:.1f}{spread}, random policy {self.random_return:.1f}"
@@ -253,23 +264,26 @@ class Evaluations:
         return carry
 
     def write(self, step: int, recs, returns) -> None:
-        """curves.png, the first seed's video, and rollouts/ (a lone run) or rollouts/seed_I/."""
+        """In each point's folder: curves.png, its first seed's video, and rollouts/ (one seed) or
+        rollouts/seed_I/."""
         import jax
 
         from elvis_mjx.io import outputs, rollout
 
-        cfg, logdir = self.cfg, self.logdir
-        outputs.plot_curves(logdir, f"{cfg.task} ({cfg.agent})")
-        if cfg.video:
-            (logdir / "videos").mkdir(exist_ok=True)
-            recon = None if recs.recon is None else recs.recon[0]
-            outputs.write_video(logdir / "videos" / f"eval_{step:09d}.mp4", recs.obs[0], recon)
-        if cfg.rollouts:
-            for i in range(cfg.seeds):
-                folder = rollout.folder(logdir, i, cfg.seeds)
-                folder.mkdir(parents=True, exist_ok=True)
-                rec = jax.tree.map(lambda x: x[i], recs)  # noqa: B023 - used at once
-                rollout.write(folder / f"eval_{step:09d}.npz", cfg.task, step, rec, returns[i])
+        cfg, points = self.cfg, self.points
+        for p, (logdir, name) in enumerate(zip(points.folders, points.names, strict=True)):
+            first = points.runs(p)[0]
+            outputs.plot_curves(logdir, f"{cfg.task} ({cfg.agent}{', ' + name if name else ''})")
+            if cfg.video:
+                (logdir / "videos").mkdir(exist_ok=True)
+                recon = None if recs.recon is None else recs.recon[first]
+                outputs.write_video(logdir / "videos" / f"eval_{step:09d}.mp4", recs.obs[first], recon)
+            if cfg.rollouts:
+                for i, r in enumerate(points.runs(p)):
+                    folder = rollout.folder(logdir, i, cfg.seeds)
+                    folder.mkdir(parents=True, exist_ok=True)
+                    rec = jax.tree.map(lambda x: x[r], recs)  # noqa: B023 - used at once
+                    rollout.write(folder / f"eval_{step:09d}.npz", cfg.task, step, rec, returns[r])
 
 
 def outcome(cfg, carry, last_eval, random_return, t0: float, compile_s: float | None, stopped: str | None) -> dict:
@@ -316,7 +330,12 @@ def _train(cfg, trainer, ckpt, log, stop) -> dict:
         log(f"the run in {logdir} is finished ({env_steps} of --steps {cfg.steps}); a larger --steps goes on")
         return outcome(cfg, carry, last_eval, None, t0, None, None)
     (logdir / "config.json").write_text(cfg.replace(resume=False).to_json())  # what the run is
-    logger = outputs.MetricsLogger(logdir, cfg.tensorboard, purge_step=purge, first_seed=cfg.seed)
+    points = Points.of(cfg)
+    if cfg.sweep:  # what each point's runs are
+        for folder, values in zip(points.folders, cfg.points(), strict=True):
+            folder.mkdir(exist_ok=True)
+            (folder / "config.json").write_text(cfg.point(values).replace(resume=False, logdir=str(folder)).to_json())
+    logger = outputs.PointLogs(points, cfg.tensorboard, purge_step=purge, first_seed=cfg.seed)
     progress = Progress(trained_steps(cfg) if cfg.progress else None, env_steps, log)
     evals = Evaluations(cfg, trainer, logger, last_eval, progress)
     if cfg.eval_every and env_steps // cfg.eval_every > max(last_eval_step, 0) // cfg.eval_every:
@@ -324,7 +343,8 @@ def _train(cfg, trainer, ckpt, log, stop) -> dict:
     ctx = RunContext(cfg, trainer, ckpt, logger, progress, evals, stop, t0)
     carry, compile_s, stopped = chunks(ctx, carry)
     env_steps = int(carry.env_steps)
-    if not stopped and (not cfg.eval_every or not (logdir / "metrics.jsonl").exists() or np.isnan(evals.last)):
+    first_log = points.folders[0] / "metrics.jsonl"
+    if not stopped and (not cfg.eval_every or not first_log.exists() or np.isnan(evals.last)):
         carry = evals(carry, env_steps)
     if ckpt.latest_step() != env_steps:
         ckpt.save(env_steps, carry)

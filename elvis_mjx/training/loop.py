@@ -59,9 +59,9 @@ class Trainer:
     update: Callable  # (agent_state, replay, key) -> (agent_state, replay, metrics): one update on a replay sample
     host_updates: bool  # update phases run after each chunk as top-level calls (not in its scan)
     run_chunk: Callable  # (carry) -> (carry, summary floats); Python, not jittable; donates carry
-    note_eval: Callable  # (carry, eval mean return [] or [seeds]) -> carry: what the agent learns from an eval
-    seeds: int  # independent runs in the carry (a leading seed axis on env, act, replay, agent, key when > 1)
-    seed_keys: Callable  # seed -> PRNGKey(seed), or [seeds, 2] keys of the lone runs seed, seed + 1, ...
+    note_eval: Callable  # (carry, eval mean return [] or [runs]) -> carry: what the agent learns from an eval
+    runs: int  # independent runs in the carry, seeds x sweep points (a leading axis on env, act, replay, agent, key when > 1)
+    seed_keys: Callable  # seed -> PRNGKey(seed), or [runs, 2] keys: run r's is its lone run's, seed + r % seeds
     per_seed: Callable  # (fn, **vmap kwargs) -> fn over the seed axis (vmap), or fn in a lone run
 
 
@@ -70,11 +70,13 @@ def make_task(cfg: Config) -> tasks.Task:
     return tasks.make(cfg.task, **cfg.env.overrides())
 
 
-def seed_keys(seed: int, seeds: int) -> jax.Array:
-    """PRNGKey(seed), or the keys of the lone runs with --seed seed, seed + 1, ... stacked [seeds, 2]."""
-    if seeds == 1:
+def seed_keys(seed: int, seeds: int, runs: int | None = None) -> jax.Array:
+    """PRNGKey(seed), or the keys [runs, 2] of the lone runs each run stands for: --seed seed + r %
+    seeds (a sweep's points repeat the seeds)."""
+    runs = seeds if runs is None else runs
+    if runs == 1:
         return jax.random.PRNGKey(seed)
-    return jnp.stack([jax.random.PRNGKey(seed + i) for i in range(seeds)])
+    return jnp.stack([jax.random.PRNGKey(seed + r % seeds) for r in range(runs)])
 
 
 def make_trainer(cfg: Config, devices=None) -> Trainer:
@@ -95,7 +97,7 @@ def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
     if task.config.obs_type != "pixels":
         raise ValueError("training needs pixel observations")
     mesh = make_mesh(list(devices), cfg.num_envs)
-    per_seed, shard = seed_axis(cfg.seeds), make_shard(mesh, cfg.seeds)
+    per_seed, shard = seed_axis(cfg.runs), make_shard(mesh, cfg.runs)
     env = BatchedEnv(task, cfg.num_envs)
     eval_env = BatchedEnv(task, cfg.eval_episodes)  # same task object: one model + renderer build
     agent = agents.make(cfg, task)
@@ -103,7 +105,7 @@ def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
     host_updates = placement == "host" or (placement == "auto" and devices[0].platform == "cpu")
     layout = (cfg.num_envs, task.observation_shape, task.action_size, agent.latent)  # of the replay
     new_replay = lambda capacity: replay_buffer.create(capacity, *layout)
-    nbytes = replay_buffer.check_fits(cfg.train.replay_capacity, *layout, seeds=cfg.seeds)
+    nbytes = replay_buffer.check_fits(cfg.train.replay_capacity, *layout, seeds=cfg.runs)
     replay_like = jax.eval_shape(lambda: new_replay(cfg.train.replay_capacity))
     updates = make_updates(cfg.train, agent, replay_like, mesh)
 
@@ -127,16 +129,16 @@ def _make_trainer(cfg: Config, devices: tuple, _xla_setting: bool) -> Trainer:
         host_updates=host_updates,
         run_chunk=run_chunk,
         note_eval=lambda carry, mean_return: carry.replace(agent=per_seed(agent.note_eval)(carry.agent, mean_return)),
-        seeds=cfg.seeds,
-        seed_keys=lambda seed: seed_keys(seed, cfg.seeds),
+        runs=cfg.runs,
+        seed_keys=lambda seed: seed_keys(seed, cfg.seeds, cfg.runs),
         per_seed=per_seed,
     )
 
 
-def select_seed(carry: TrainCarry, index: int, seeds: int) -> TrainCarry:
-    """The lone-run carry of seed `index` of a multi-seed carry (the carry itself when seeds is 1)."""
-    check_seed_index(index, seeds)
-    if seeds == 1:
+def select_seed(carry: TrainCarry, index: int, runs: int) -> TrainCarry:
+    """The lone-run carry of run `index` of a multi-run carry (the carry itself when runs is 1)."""
+    check_seed_index(index, runs)
+    if runs == 1:
         return carry
     pick = lambda tree: jax.tree.map(lambda x: x[index], tree)
     return carry.replace(
