@@ -40,8 +40,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", type=int, default=None, help="agent step of the checkpoint (default: newest)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the episodes (default 0)")
     p.add_argument(
-        "--seed-index", type=int, default=0, help="which run of a multi-seed run (--seeds N): 0 to N-1; of a sweep (--sweep), runs are point-major: "
-        "run r is point r // N, seed r %% N (default 0)"
+        "--seed-index",
+        type=int,
+        default=0,
+        help="which run of a multi-seed run (--seeds N): 0 to N-1; of a sweep (--sweep), runs are point-major: "
+        "run r is point r // N, seed r %% N (default 0)",
     )
     p.add_argument("--video", action="store_true", help="also write env 0's episode as an mp4")
     p.add_argument("--out", type=pathlib.Path, default=None, help="output folder (default RUN_DIR/evaluate-STEP)")

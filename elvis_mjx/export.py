@@ -84,8 +84,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("out", type=pathlib.Path, help="the policy file to write")
     p.add_argument("--checkpoint", type=int, default=None, help="agent step of the checkpoint (default: newest)")
     p.add_argument(
-        "--seed-index", type=int, default=0, help="which run of a multi-seed run (--seeds N): 0 to N-1; of a sweep, run r is point r // N, seed r %% N "
-        "(default 0)"
+        "--seed-index",
+        type=int,
+        default=0,
+        help="which run of a multi-seed run (--seeds N): 0 to N-1; of a sweep, run r is point r // N, seed r %% N "
+        "(default 0)",
     )
     p.add_argument("--platforms", nargs="*", default=["cpu"], help="platforms to serialise for besides this one")
     xla_cache.add_flags(p)

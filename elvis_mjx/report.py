@@ -85,7 +85,11 @@ def load(path: pathlib.Path) -> list[Run]:
     if cfg.get("sweep"):
         from elvis_mjx.io.outputs import Points
 
-        return [run for folder in Points.of(Config.from_json(text).replace(logdir=str(path))).folders for run in load(folder)]
+        return [
+            run
+            for folder in Points.of(Config.from_json(text).replace(logdir=str(path))).folders
+            for run in load(folder)
+        ]
     try:
         flat = Config.from_json(text).flat()
     except (ValueError, TypeError) as err:

@@ -27,7 +27,7 @@ def make(cfg, task, build: Callable) -> Agent:
     base = build(cfg.point(first), task)
 
     def at(st: AgentState) -> Agent:
-        return build(cfg.at(st.settings), task)
+        return agent_at(cfg, st.settings, task, build)
 
     return dataclasses.replace(
         base,
@@ -38,6 +38,15 @@ def make(cfg, task, build: Callable) -> Agent:
         report=lambda st, *args: at(st).report(st, *args),
         note_eval=lambda st, mean_return: at(st).note_eval(st, mean_return),
     )
+
+
+def agent_at(cfg, values: dict, task, build: Callable) -> Agent:
+    """The agent at `values` ({dotted path: number, or tracer inside jit}), its configs made
+    unchecked: each value was checked as a number when the sweep was read."""
+    from elvis_mjx.config.sections import unchecked
+
+    with unchecked():
+        return build(cfg.point(values), task)
 
 
 def run_settings(cfg) -> dict[str, jax.Array]:

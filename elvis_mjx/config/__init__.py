@@ -41,7 +41,6 @@ from elvis_mjx.config.sections import (
     TrainConfig,
     WorldModelConfig,
     checking,
-    unchecked,
 )
 from tasks.config import EnvConfig
 
@@ -122,7 +121,11 @@ class Config:
             if path not in paths():
                 raise ValueError(f"--sweep: unknown setting {path}{_hint(path)}")
             if path not in SWEEPABLE:
-                why = "use --seeds" if path == "seed" else "a shape, a switch or the run's own, not a number it computes with"
+                why = (
+                    "use --seeds"
+                    if path == "seed"
+                    else "a shape, a switch or the run's own, not a number it computes with"
+                )
                 raise ValueError(f"--sweep cannot vary {path}: {why} (sweepable: {', '.join(sorted(SWEEPABLE))})")
             if len(set(values)) < 2 or len(set(values)) != len(values):
                 raise ValueError(f"--sweep {path}: give two or more different values (one value is --{path} VALUE)")
@@ -153,11 +156,6 @@ class Config:
     def lone(self, run: int) -> Config:
         """The lone run that run `run` of the program stands for: its point, seed seed + run % seeds."""
         return self.point(self.points()[run // self.seeds]).replace(seed=self.seed + run % self.seeds, seeds=1)
-
-    def at(self, values: Mapping[str, object]) -> Config:
-        """`point` unchecked, for values that are JAX tracers (a swept run's agent, built while jitted)."""
-        with unchecked():
-            return self.point(values)
 
     # -- derived
     @property
@@ -233,7 +231,7 @@ SWEEPABLE = frozenset(
         "ac.lr", "ac.entropy", "ac.rho", "ac.lambda_fixed", "ac.lambda_min", "ac.lambda_max", "ac.ucb_beta",
         "ac.ucb_after_return", "ac.norm_rate", "ac.slow_critic_rate", "ac.slowreg", "ac.return_norm_rate",
         "ac.clip", "ac.min_std", "ac.max_std",
-        "planner.temperature", "planner.uncertainty_bonus", "planner.bonus_depth", "planner.min_std",
+        "planner.temperature", "planner.bonus_depth", "planner.min_std",
         "planner.max_std",
         "tdmpc2.lr", "tdmpc2.entropy_coef", "tdmpc2.tau", "tdmpc2.temperature", "tdmpc2.consistency_coef",
         "tdmpc2.reward_coef", "tdmpc2.value_coef", "tdmpc2.grad_clip", "tdmpc2.rho",

@@ -239,6 +239,8 @@ class ActorCriticConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.critics < 1:
             raise ValueError("critics must be >= 1")
+        if not 0.0 <= self.lambda_min <= self.lambda_max <= 1.0:
+            raise ValueError(f"need 0 <= lambda_min <= lambda_max <= 1, got {self.lambda_min}, {self.lambda_max}")
 
     def for_episodes(self, episode_length: int) -> ActorCriticConfig:
         """This config with a discount of 0 replaced by the episode-length heuristic."""

@@ -169,8 +169,6 @@ def ucb_lambdas(
     The map of `gate_norm`: with flat critics (early training) x sits near the scale's offset and
     λ_t near λ_max: look far ahead until the critics have something to say.
     """
-    if not 0.0 <= lam_min <= lam_max <= 1.0:
-        raise ValueError(f"need 0 <= lam_min <= lam_max <= 1, got {lam_min}, {lam_max}")
     norm = gate_norm(values_ens, beta, scales)
     return lambda_map(norm, lam_min, lam_max, schedule), norm
 

@@ -256,7 +256,9 @@ class Evaluations:
             each = [f"{n} {per_run[list(self.points.runs(i))].mean():.1f}" for i, n in enumerate(self.points.names)]
             spread = f" ({'; '.join(each)})"
         else:
-            spread = f" (seeds {', '.join(f'{r:.1f}' for r in per_run)})" if cfg.seeds > 1 else f" ± {returns.std():.1f}"
+            spread = (
+                f" (seeds {', '.join(f'{r:.1f}' for r in per_run)})" if cfg.seeds > 1 else f" ± {returns.std():.1f}"
+            )
         self.progress.evaluated(self.last)
         self.progress.write(
             f"eval at {step} agent steps: return {self.last:.1f}{spread}, random policy {self.random_return:.1f}"

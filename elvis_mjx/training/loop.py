@@ -60,7 +60,7 @@ class Trainer:
     host_updates: bool  # update phases run after each chunk as top-level calls (not in its scan)
     run_chunk: Callable  # (carry) -> (carry, summary floats); Python, not jittable; donates carry
     note_eval: Callable  # (carry, eval mean return [] or [runs]) -> carry: what the agent learns from an eval
-    runs: int  # independent runs in the carry, seeds x sweep points (a leading axis on env, act, replay, agent, key when > 1)
+    runs: int  # independent runs in the carry, seeds x sweep points (a leading axis on its per-run leaves when > 1)
     seed_keys: Callable  # seed -> PRNGKey(seed), or [runs, 2] keys: run r's is its lone run's, seed + r % seeds
     per_seed: Callable  # (fn, **vmap kwargs) -> fn over the seed axis (vmap), or fn in a lone run
 
