@@ -111,9 +111,9 @@ PRESETS: dict[str, dict] = {
     },
     # DreamerV3's `size12m` (danijar/dreamerv3 2411f7d, configs.yaml: the dmc_vision block its
     # published scores file came from): deter 2048 in its 8-block GRU, hidden 256, a 2-layer prior,
-    # 32 latents of 16 classes, CNN depth 16, actor and critic 3 x 256, 255 two-hot bins over symlog
-    # [-20, 20] (32 latents and 256-wide actor and critic are the dataclass defaults). What of its
-    # networks' shapes this pipeline does not have: docs/DESIGN.md, "DreamerV3".
+    # 32 latents of 16 classes, its CNN at depth 16, actor and critic 3 x 256, 255 two-hot bins over
+    # symlog [-20, 20] (32 latents and 256-wide actor and critic are the dataclass defaults). What of
+    # its networks this pipeline does not have: docs/DESIGN.md, "DreamerV3".
     "size12m": {
         "wm.deter": 2048,
         "wm.blocks": 8,
@@ -121,6 +121,7 @@ PRESETS: dict[str, dict] = {
         "wm.prior_layers": 2,
         "wm.classes": 16,
         "wm.depth": 16,
+        "wm.cnn": "dreamerv3",
         "wm.num_bins": 255,
         "wm.bin_limit": 20.0,
         "ac.layers": 3,

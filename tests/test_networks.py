@@ -10,7 +10,18 @@ import numpy as np
 import pytest
 from flax import linen as nn
 
-from elvis_mjx.model.networks import BlockGRU, BlockLinear, Conv, Decoder, Encoder, LayerNormGRU, TwoHot, UpConv
+from elvis_mjx.model.networks import (
+    BlockGRU,
+    BlockLinear,
+    Conv,
+    Decoder,
+    DreamerV3Decoder,
+    DreamerV3Encoder,
+    Encoder,
+    LayerNormGRU,
+    TwoHot,
+    UpConv,
+)
 
 
 class TransposedDecoder(nn.Module):
@@ -35,10 +46,13 @@ def _grads(fn, x, params, cot):
     return jax.grad(lambda x, p: jnp.sum(fn(p, x) * cot), (0, 1))(x, params)
 
 
-@pytest.mark.parametrize("shape, features, bias", [((3, 4, 6, 7), 5, False), ((2, 5, 5, 3), 3, True)])
-def test_upconv_is_conv_transpose_forward_and_gradients(shape, features, bias):
-    ref = nn.ConvTranspose(features, (4, 4), strides=(2, 2), padding="SAME", use_bias=bias)
-    new = UpConv(features, use_bias=bias)
+@pytest.mark.parametrize(
+    "shape, features, bias, kernel",
+    [((3, 4, 6, 7), 5, False, 4), ((2, 5, 5, 3), 3, True, 4), ((3, 4, 6, 7), 5, False, 5), ((2, 5, 5, 3), 3, True, 5)],
+)
+def test_upconv_is_conv_transpose_forward_and_gradients(shape, features, bias, kernel):
+    ref = nn.ConvTranspose(features, (kernel, kernel), strides=(2, 2), padding="SAME", use_bias=bias)
+    new = UpConv(features, use_bias=bias, kernel=kernel)
     kx, kp, kb, kc = jax.random.split(jax.random.PRNGKey(shape[1]), 4)
     x = jax.random.normal(kx, shape)
     params = ref.init(kp, x)
@@ -85,7 +99,8 @@ def test_decoder_has_the_transposed_decoders_parameters_and_function():
 
 
 @pytest.mark.parametrize(
-    "kernel, stride, padding, side", [(4, 2, "SAME", 16), (4, 2, "SAME", 15), (3, 1, "SAME", 7), (5, 2, "VALID", 13)]
+    "kernel, stride, padding, side",
+    [(4, 2, "SAME", 16), (4, 2, "SAME", 15), (3, 1, "SAME", 7), (5, 2, "VALID", 13), (5, 1, "SAME", 8)],
 )
 def test_matmul_convolution_is_flax_conv_forward_and_gradients(kernel, stride, padding, side):
     """Conv in either form is nn.Conv: the same parameters, outputs and gradients."""
@@ -104,6 +119,82 @@ def test_matmul_convolution_is_flax_conv_forward_and_gradients(kernel, stride, p
             np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-5, atol=1e-5)
             for a, b in zip(jax.tree.leaves(g_got), jax.tree.leaves(g_want), strict=True):
                 np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-4)
+
+
+def _layer_norm(x, p):
+    mean, var = x.mean(-1, keepdims=True), x.var(-1, keepdims=True)
+    return (x - mean) / np.sqrt(var + 1e-6) * p["scale"] + p["bias"]
+
+
+def _silu(x):
+    return x / (1 + np.exp(-x))
+
+
+DIMS = ("NHWC", "HWIO", "NHWC")
+
+
+@pytest.mark.parametrize("conv", ["xla", "matmul"])
+def test_dreamerv3_cnn_is_its_simple_cnn_written_out(conv):
+    """wm.cnn dreamerv3 against DreamerV3's `simple` CNN at 2411f7d written out with lax's
+    convolutions and the modules' parameters: 5 x 5 convolutions to depth x 1, 2, 3, 4, 4 (the first
+    at stride 1), each through LayerNorm and SiLU; back, the first image with block g of the
+    memory's layer in channels [g c, (g + 1) c) (einops '(g h w c) -> h w (g c)') plus the latent's
+    two layers, 4 `lax.conv_transpose`s at stride 2, a stride-1 convolution, a sigmoid."""
+    depth, side, deter, hidden, blocks, latent = 4, 32, 64, 16, 8, 24
+    obs = jax.random.randint(jax.random.PRNGKey(0), (3, side, side, 3), 0, 255).astype(jnp.uint8)
+    enc = DreamerV3Encoder(depth, conv=conv)
+    pe = enc.init(jax.random.PRNGKey(1), obs)["params"]
+    with jax.default_matmul_precision("highest"):
+        x = np.asarray(obs, np.float32) / 255.0 - 0.5
+        for i, mult in enumerate((1, 2, 3, 4, 4)):
+            stride = 1 if i == 0 else 2
+            x = np.asarray(
+                jax.lax.conv_general_dilated(
+                    x, pe[f"Conv_{i}"]["kernel"], (stride,) * 2, "SAME", dimension_numbers=DIMS
+                )
+            )
+            assert x.shape[1] == side // 2**i and x.shape[-1] == depth * mult
+            x = _silu(_layer_norm(x, pe[f"LayerNorm_{i}"]))
+        assert x.shape[1:] == (side // 16, side // 16, 4 * depth)
+        got = np.asarray(enc.apply({"params": pe}, obs))
+    np.testing.assert_allclose(got, x.reshape(3, -1), rtol=1e-4, atol=1e-5)
+
+    feat = jax.random.normal(jax.random.PRNGKey(2), (3, deter + latent))
+    dec = DreamerV3Decoder(depth, side, deter, hidden, blocks, conv=conv)
+    pd = dec.init(jax.random.PRNGKey(3), feat)["params"]
+    f = np.asarray(feat, np.float64)
+    base, top = side // 16, 4 * depth
+    per = top // blocks
+    block = pd["BlockLinear_0"]
+    x0 = np.zeros((3, base, base, top))
+    for g in range(blocks):
+        part = f[:, g * deter // blocks : (g + 1) * deter // blocks] @ np.asarray(block["kernel"][g], np.float64)
+        part = part + np.asarray(block["bias"]).reshape(blocks, -1)[g]
+        x0[..., g * per : (g + 1) * per] = part.reshape(3, base, base, per)
+    dense = lambda x, p: x @ np.asarray(p["kernel"], np.float64) + np.asarray(p["bias"])  # noqa: E731
+    x1 = _silu(_layer_norm(dense(f[:, deter:], pd["Dense_0"]), pd["LayerNorm_0"]))
+    x = _silu(_layer_norm(x0 + dense(x1, pd["Dense_1"]).reshape(3, base, base, top), pd["LayerNorm_1"]))
+    with jax.default_matmul_precision("highest"):
+        for i, mult in enumerate((4, 3, 2, 1)):
+            x = np.asarray(
+                jax.lax.conv_transpose(
+                    jnp.float32(x), pd[f"UpConv_{i}"]["kernel"], (2, 2), "SAME", dimension_numbers=DIMS
+                )
+            )
+            assert x.shape[-1] == depth * mult and x.shape[1] == base * 2 ** (i + 1)
+            x = _silu(_layer_norm(x, pd[f"LayerNorm_{i + 2}"]))
+        out = pd["Conv_0"]
+        x = np.asarray(
+            jax.lax.conv_general_dilated(jnp.float32(x), out["kernel"], (1, 1), "SAME", dimension_numbers=DIMS)
+        )
+        want = 1 / (1 + np.exp(-(x + np.asarray(out["bias"])))) - 0.5
+        got = np.asarray(dec.apply({"params": pd}, feat))
+    assert got.shape == (3, side, side, 3)
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
+    # DreamerV3's size12m: a 4 x 4 x 64 code from 64 x 64 frames at depth 16.
+    frame = jax.ShapeDtypeStruct((1, 64, 64, 3), jnp.uint8)
+    big = jax.eval_shape(lambda o: DreamerV3Encoder(16).init_with_output(jax.random.PRNGKey(0), o)[0], frame)
+    assert big.shape == (1, 1024)
 
 
 def _group_counts(fn, *args) -> list[int]:

@@ -134,6 +134,10 @@ def test_running_scale_starts_at_offset_0_value_1_and_floors_the_width_at_1():
     np.testing.assert_allclose([float(s.offset), float(s.value)], [4.25, 45.5], atol=1e-5)
 
 
-def test_bad_lambda_range_raises():
-    with pytest.raises(ValueError):
-        ucb_lambdas(jnp.zeros((2, 3)), 0.1, 0.9, 0.5, LambdaScales.create())
+def test_a_bad_lambda_range_is_refused_by_the_config():
+    """Checked where it is read as numbers (a sweep traces ucb_lambdas at arrays)."""
+    from elvis_mjx.config.sections import ActorCriticConfig
+
+    with pytest.raises(ValueError, match="need 0 <= lambda_min <= lambda_max <= 1, got 0.9, 0.5"):
+        ActorCriticConfig(lambda_min=0.9, lambda_max=0.5)
+    ActorCriticConfig(lambda_min=0.5, lambda_max=0.5)  # equal bounds: a fixed λ

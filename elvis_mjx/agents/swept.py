@@ -11,14 +11,13 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # this package's modules load no JAX until an agent is made
-    import jax
-
     from elvis_mjx.agents.base import Agent, AgentState
 
 
 def make(cfg, task, build: Callable) -> Agent:
     """The agent of `cfg`'s sweep from `build(cfg, task)`, the agent's own maker. Its init is the
-    first point's (no swept setting enters an initial state); `run_settings` gives each run its own."""
+    first point's (no swept setting enters an initial state); the loop gives each run its own
+    (Config.run_values)."""
     import jax.numpy as jnp
 
     if cfg.wm.conv == "auto":  # its runs are vmapped: as the learner's configs() picks for seeds > 1
@@ -47,11 +46,3 @@ def agent_at(cfg, values: dict, task, build: Callable) -> Agent:
 
     with unchecked():
         return build(cfg.point(values), task)
-
-
-def run_settings(cfg) -> dict[str, jax.Array]:
-    """Every run's swept values, f32 [runs] a setting: run r is point r // seeds."""
-    import jax.numpy as jnp
-
-    points = cfg.points()
-    return {p: jnp.asarray([pt[p] for pt in points for _ in range(cfg.seeds)], jnp.float32) for p in points[0]}

@@ -153,6 +153,11 @@ class Config:
         """The config of one point of the sweep: its values set, no sweep left."""
         return self.replace(sweep="").set(values)
 
+    def run_values(self) -> dict[str, list[float]]:
+        """{dotted path: each run's value} of the swept settings ({} without --sweep)."""
+        points = self.points()
+        return {p: [pt[p] for pt in points for _ in range(self.seeds)] for p in points[0]}
+
     def lone(self, run: int) -> Config:
         """The lone run that run `run` of the program stands for: its point, seed seed + run % seeds."""
         return self.point(self.points()[run // self.seeds]).replace(seed=self.seed + run % self.seeds, seeds=1)

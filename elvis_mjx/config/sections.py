@@ -19,6 +19,7 @@ from typing import ClassVar
 OPTIMIZERS = ("adam", "laprop")  # elvis_mjx.model.optim's
 CONV_FORMS = ("auto", "xla", "matmul")  # elvis_mjx.model.networks.conv2d's, and auto
 TWO_HOT_SPACES = ("symlog", "raw")  # elvis_mjx.model.networks.TwoHot's
+CNN_FORMS = ("strided", "dreamerv3")  # elvis_mjx.model.rssm.WorldModel's image encoder and decoder
 
 
 _CHECKS = [True]
@@ -127,6 +128,11 @@ class WorldModelConfig:
     hidden: int = 512  # MLP width
     prior_layers: int = 1  # hidden layers of the prior's MLP (the reference 1; DreamerV3 2)
     depth: int = 32  # CNN base channels
+    cnn: str = "strided"
+    """the image encoder and decoder: strided (4 stride-2 4 x 4 convolutions to depth x 1, 2, 4, 8
+    channels, transposed ones back) | dreamerv3 (DreamerV3's at its published DMC runs: 5 x 5
+    convolutions to depth x 1, 2, 3, 4, 4, the first at stride 1; back from a first layer fed by the
+    memory's blocks and the latent through 4 transposed ones and a stride-1 one, a sigmoid output)"""
     unimix: float = 0.01  # uniform mixture in the latent categoricals
     num_bins: int = 101  # two-hot bins for reward and value (symlog space)
     bin_limit: float = 10.0  # two-hot bins span [-limit, limit] in symlog space
@@ -163,6 +169,12 @@ class WorldModelConfig:
             raise ValueError(f"deter ({self.deter}) must be a multiple of blocks ({self.blocks})")
         if self.two_hot not in TWO_HOT_SPACES:
             raise ValueError(f"two_hot must be one of {', '.join(TWO_HOT_SPACES)}, got {self.two_hot!r}")
+        if self.cnn not in CNN_FORMS:
+            raise ValueError(f"cnn must be one of {', '.join(CNN_FORMS)}, got {self.cnn!r}")
+        if self.cnn == "dreamerv3" and (4 * self.depth) % self.blocks:
+            raise ValueError(
+                f"cnn dreamerv3 splits its 4 x depth = {4 * self.depth} channels over blocks ({self.blocks})"
+            )
         if self.conv not in CONV_FORMS:
             raise ValueError(f"conv must be one of {', '.join(CONV_FORMS)}, got {self.conv!r}")
         if self.image_size < 16 or self.image_size % 16:

@@ -168,15 +168,15 @@ class Encoder(nn.Module):
         return x.reshape(lead + (-1,)).astype(jnp.float32)
 
 
-# The output phase a in {0, 1} of a 4-tap stride-2 transposed convolution reads input offset d - 1
-# (d in {0, 1, 2}) through this tap of its kernel; tap 4 is a zero.
-_PHASE_TAPS = np.array([[0, 4], [2, 1], [4, 3]])
+# The output phase a in {0, 1} of a k-tap stride-2 transposed convolution (lax.conv_transpose,
+# SAME) reads input offset d - 1 (d in {0, 1, 2}) through this tap of its kernel; tap k is a zero.
+_PHASE_TAPS = {4: np.array([[0, 4], [2, 1], [4, 3]]), 5: np.array([[1, 0], [3, 2], [5, 4]])}
 
 
 class UpConv(nn.Module):
-    """flax's `nn.ConvTranspose(features, (4, 4), strides=2, padding="SAME")`, the same parameters
-    and function, computed as one stride-1 3x3 convolution to 4 x features channels (each output
-    phase's 2 x 2 taps of the kernel, zeros elsewhere) followed by depth-to-space.
+    """flax's `nn.ConvTranspose(features, (k, k), strides=2, padding="SAME")` for k = 4 or 5, the same
+    parameters and function, computed as one stride-1 3x3 convolution to 4 x features channels (each
+    output phase's taps of the kernel, zeros elsewhere) followed by depth-to-space.
 
     Why: the transposed form's kernel gradient is a convolution over a 2x-dilated input, which XLA
     runs on GPUs as a forward convolution with an image-sized window; here every gradient is a
@@ -186,13 +186,14 @@ class UpConv(nn.Module):
     use_bias: bool = False
     dtype: jnp.dtype = jnp.float32
     conv: str = "xla"  # conv2d's form
+    kernel: int = 4
 
     @nn.compact
     def __call__(self, x):
-        c, f = x.shape[-1], self.features
-        kernel = self.param("kernel", nn.initializers.lecun_normal(), (4, 4, c, f))
+        c, f, phases = x.shape[-1], self.features, _PHASE_TAPS[self.kernel]
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (self.kernel, self.kernel, c, f))
         taps = jnp.pad(kernel, ((0, 1), (0, 1), (0, 0), (0, 0)))
-        k = taps[_PHASE_TAPS[:, :, None, None], _PHASE_TAPS[None, None]]  # [dy, ay, dx, ax, c, f]
+        k = taps[phases[:, :, None, None], phases[None, None]]  # [dy, ay, dx, ax, c, f]
         k = k.transpose(0, 2, 4, 1, 3, 5).reshape(3, 3, c, 4 * f).astype(self.dtype)
         z = conv2d(x.astype(self.dtype), k, 1, "SAME", self.conv)
         n, h, w, _ = z.shape
@@ -226,6 +227,63 @@ class Decoder(nn.Module):
             x = nn.silu(x)
         x = UpConv(3, use_bias=True, dtype=self.dtype, conv=self.conv, name="ConvTranspose_3")(x)
         return x.reshape(lead + x.shape[1:]).astype(jnp.float32)
+
+
+DREAMERV3_MULTS = (1, 2, 3, 4, 4)  # DreamerV3's channel multipliers of the CNN depth, one a layer
+
+
+class DreamerV3Encoder(nn.Module):
+    """DreamerV3's image encoder (its `simple` CNN at danijar/dreamerv3 2411f7d, debug_outer): 5 x 5
+    convolutions to depth x 1, 2, 3, 4, 4 channels, the first at stride 1 and the others at stride 2,
+    each through LayerNorm and SiLU; uint8 [..., S, S, 3] -> float [..., (S/16)^2 * 4 * depth]."""
+
+    depth: int = 16
+    dtype: jnp.dtype = jnp.float32
+    conv: str = "xla"  # conv2d's form
+
+    @nn.compact
+    def __call__(self, obs):
+        lead = obs.shape[:-3]
+        x = obs.reshape((-1,) + obs.shape[-3:]).astype(self.dtype) / 255.0 - 0.5
+        for i, mult in enumerate(DREAMERV3_MULTS):
+            x = Conv(self.depth * mult, 5, 1 if i == 0 else 2, use_bias=False, form=self.conv, dtype=self.dtype)(x)
+            x = nn.silu(nn.LayerNorm(dtype=self.dtype)(x))
+        return x.reshape(lead + (-1,)).astype(jnp.float32)
+
+
+class DreamerV3Decoder(nn.Module):
+    """DreamerV3's image decoder (its `simple` CNN at 2411f7d: block_space = blocks, hidden_stoch,
+    debug_outer): the first (S/16) x (S/16) x 4 depth image from the memory through a block layer
+    (block g's outputs are its own channels, einops '(g h w c) -> h w (g c)') plus the latent through
+    Dense(2 x hidden) -> LayerNorm -> SiLU -> Dense, then LayerNorm and SiLU; 4 transposed 5 x 5
+    convolutions at stride 2 to depth x 4, 3, 2, 1 channels, each through LayerNorm and SiLU; a 5 x 5
+    stride-1 convolution to 3 channels through a sigmoid. features [..., deter + latents] -> image
+    mean [..., S, S, 3] in [-0.5, 0.5] units."""
+
+    depth: int = 16
+    image_size: int = 64
+    deter: int = 512
+    hidden: int = 256
+    blocks: int = 8
+    dtype: jnp.dtype = jnp.float32
+    conv: str = "xla"  # conv2d's form
+
+    @nn.compact
+    def __call__(self, feat):
+        lead, dt = feat.shape[:-1], self.dtype
+        f = feat.reshape(-1, feat.shape[-1]).astype(dt)
+        base, top, g = self.image_size // 16, self.depth * DREAMERV3_MULTS[-1], self.blocks
+        units = base * base * top
+        x0 = BlockLinear(units, g, dt)(f[:, : self.deter])
+        x0 = x0.reshape(-1, g, base, base, top // g).transpose(0, 2, 3, 1, 4).reshape(-1, base, base, top)
+        x1 = nn.silu(nn.LayerNorm(dtype=dt)(nn.Dense(2 * self.hidden, dtype=dt)(f[:, self.deter :])))
+        x1 = nn.Dense(units, dtype=dt)(x1).reshape(-1, base, base, top)
+        x = nn.silu(nn.LayerNorm(dtype=dt)(x0 + x1))
+        for mult in reversed(DREAMERV3_MULTS[:-1]):
+            x = UpConv(self.depth * mult, kernel=5, dtype=dt, conv=self.conv)(x)
+            x = nn.silu(nn.LayerNorm(dtype=dt)(x))
+        x = Conv(3, 5, 1, use_bias=True, form=self.conv, dtype=dt)(x)
+        return (jax.nn.sigmoid(x.astype(jnp.float32)) - 0.5).reshape(lead + x.shape[1:])
 
 
 class LayerNormGRU(nn.Module):

@@ -16,7 +16,16 @@ from flax import linen as nn
 from flax import struct
 
 from elvis_mjx.config.sections import WorldModelConfig
-from elvis_mjx.model.networks import MLP, BlockGRU, Decoder, Encoder, LayerNormGRU, TwoHot
+from elvis_mjx.model.networks import (
+    MLP,
+    BlockGRU,
+    Decoder,
+    DreamerV3Decoder,
+    DreamerV3Encoder,
+    Encoder,
+    LayerNormGRU,
+    TwoHot,
+)
 from elvis_mjx.shapes import expect
 
 
@@ -67,8 +76,12 @@ class WorldModel(nn.Module):
 
     def setup(self):
         c, dt = self.cfg, jnp.dtype(self.cfg.dtype)
-        self.encoder = Encoder(c.depth, dt, c.conv)
-        self.decoder = Decoder(c.depth, c.image_size, dt, c.conv)
+        if c.cnn == "dreamerv3":
+            self.encoder = DreamerV3Encoder(c.depth, dt, c.conv)
+            self.decoder = DreamerV3Decoder(c.depth, c.image_size, c.deter, c.hidden, c.blocks, dt, c.conv)
+        else:
+            self.encoder = Encoder(c.depth, dt, c.conv)
+            self.decoder = Decoder(c.depth, c.image_size, dt, c.conv)
         if c.blocks > 1:
             self.core = BlockGRU(c.deter, c.hidden, c.blocks, dt)
         else:

@@ -13,7 +13,6 @@ import jax.numpy as jnp
 from flax import struct
 
 from elvis_mjx import replay_buffer
-from elvis_mjx.agents import swept
 from elvis_mjx.agents.base import Agent, AgentState
 from elvis_mjx.config import Config
 from elvis_mjx.training.updates import Updates
@@ -56,8 +55,9 @@ def make_init(cfg: Config, env: BatchedEnv, agent: Agent, new_replay: Callable, 
         carry = per_seed(init_one)(key)
         if cfg.runs > 1:
             carry = carry.replace(env_steps=jnp.int32(0), loop_steps=jnp.int32(0), pretrained=carry.pretrained[0])
-        if cfg.sweep:
-            carry = carry.replace(agent=carry.agent.replace(settings=swept.run_settings(cfg)))
+        if cfg.sweep:  # each run's own values of the swept settings, which its agent reads
+            settings = {p: jnp.asarray(v, jnp.float32) for p, v in cfg.run_values().items()}
+            carry = carry.replace(agent=carry.agent.replace(settings=settings))
         return carry
 
     return init
