@@ -133,11 +133,13 @@ def test_bfloat16_world_model_loss_and_gradient_track_float32():
 
 
 @pytest.mark.usefixtures("optimized")  # 50 updates: they run longer than they compile
-def test_world_model_learns_pixel_episodes():
-    """A small world model on random-action pixel episodes of the toy task (a point and its target
-    as two blobs; the reward is their closeness, so it varies): the reconstruction loss falls by at
-    least half and the reward error beats predicting the mean reward. The world model knows no
-    task; the MJX tasks' pixels are checked against MuJoCo's renderer in test_render."""
+@pytest.mark.parametrize("cnn", ["strided", "dreamerv3"])
+def test_world_model_learns_pixel_episodes(cnn):
+    """A small world model (either image encoder and decoder, wm.cnn) on random-action pixel
+    episodes of the toy task (a point and its target as two blobs; the reward is their closeness,
+    so it varies): the reconstruction loss falls by at least half and the reward error beats
+    predicting the mean reward. The world model knows no task; the MJX tasks' pixels are checked
+    against MuJoCo's renderer in test_render."""
     import dataclasses
 
     import optax
@@ -185,6 +187,7 @@ def test_world_model_learns_pixel_episodes():
         hidden=64,
         depth=8,
         num_bins=63,
+        cnn=cnn,
     )
     model, params = init_world_model(cfg, jax.random.PRNGKey(1))
     opt = optax.adam(3e-3)
