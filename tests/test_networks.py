@@ -16,7 +16,6 @@ from elvis_mjx.model.networks import (
     Conv,
     Decoder,
     DreamerV3Decoder,
-    DreamerV3Encoder,
     Encoder,
     LayerNormGRU,
     TwoHot,
@@ -142,7 +141,7 @@ def test_dreamerv3_cnn_is_its_simple_cnn_written_out(conv):
     two layers, 4 `lax.conv_transpose`s at stride 2, a stride-1 convolution, a sigmoid."""
     depth, side, deter, hidden, blocks, latent = 4, 32, 64, 16, 8, 24
     obs = jax.random.randint(jax.random.PRNGKey(0), (3, side, side, 3), 0, 255).astype(jnp.uint8)
-    enc = DreamerV3Encoder(depth, conv=conv)
+    enc = Encoder(depth, conv=conv, cnn="dreamerv3")
     pe = enc.init(jax.random.PRNGKey(1), obs)["params"]
     with jax.default_matmul_precision("highest"):
         x = np.asarray(obs, np.float32) / 255.0 - 0.5
@@ -193,7 +192,7 @@ def test_dreamerv3_cnn_is_its_simple_cnn_written_out(conv):
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
     # DreamerV3's size12m: a 4 x 4 x 64 code from 64 x 64 frames at depth 16.
     frame = jax.ShapeDtypeStruct((1, 64, 64, 3), jnp.uint8)
-    big = jax.eval_shape(lambda o: DreamerV3Encoder(16).init_with_output(jax.random.PRNGKey(0), o)[0], frame)
+    big = jax.eval_shape(lambda o: Encoder(16, cnn="dreamerv3").init_with_output(jax.random.PRNGKey(0), o)[0], frame)
     assert big.shape == (1, 1024)
 
 

@@ -149,20 +149,33 @@ class Conv(nn.Module):
         return y
 
 
+DREAMERV3_MULTS = (1, 2, 3, 4, 4)  # DreamerV3's channel multipliers of the CNN depth, one a layer
+# Each encoder's layers as (channels / depth, kernel, stride), each through LayerNorm and SiLU.
+ENCODER_LAYERS = {
+    "strided": ((1, 4, 2), (2, 4, 2), (4, 4, 2), (8, 4, 2)),
+    # DreamerV3's `simple` CNN at danijar/dreamerv3 2411f7d (debug_outer: its first layer at stride 1)
+    "dreamerv3": tuple((m, 5, 1 if i == 0 else 2) for i, m in enumerate(DREAMERV3_MULTS)),
+}
+
+
 class Encoder(nn.Module):
-    """uint8 [..., S, S, 3] -> float [..., (S/16)^2 * 8 * depth] (4 stride-2 convs, LayerNorm, SiLU; S: 64)."""
+    """uint8 [..., S, S, 3] -> float [..., (S/16)^2 x the last layer's channels]: the convolutions of
+    ENCODER_LAYERS[cnn], each through LayerNorm and SiLU (strided: 8 x depth channels; dreamerv3: 4 x)."""
 
     depth: int = 32
     dtype: jnp.dtype = jnp.float32
     conv: str = "xla"  # conv2d's form
+    cnn: str = "strided"
 
     @nn.compact
     def __call__(self, obs):
         lead = obs.shape[:-3]
         x = obs.reshape((-1,) + obs.shape[-3:]).astype(self.dtype) / 255.0 - 0.5
-        for i, mult in enumerate((1, 2, 4, 8)):
+        for i, (mult, k, stride) in enumerate(ENCODER_LAYERS[self.cnn]):
             # Named as flax names nn.Conv layers: the parameters of the nn.Conv encoder.
-            x = Conv(self.depth * mult, 4, 2, use_bias=False, form=self.conv, dtype=self.dtype, name=f"Conv_{i}")(x)
+            x = Conv(self.depth * mult, k, stride, use_bias=False, form=self.conv, dtype=self.dtype, name=f"Conv_{i}")(
+                x
+            )
             x = nn.LayerNorm(dtype=self.dtype)(x)
             x = nn.silu(x)
         return x.reshape(lead + (-1,)).astype(jnp.float32)
@@ -227,28 +240,6 @@ class Decoder(nn.Module):
             x = nn.silu(x)
         x = UpConv(3, use_bias=True, dtype=self.dtype, conv=self.conv, name="ConvTranspose_3")(x)
         return x.reshape(lead + x.shape[1:]).astype(jnp.float32)
-
-
-DREAMERV3_MULTS = (1, 2, 3, 4, 4)  # DreamerV3's channel multipliers of the CNN depth, one a layer
-
-
-class DreamerV3Encoder(nn.Module):
-    """DreamerV3's image encoder (its `simple` CNN at danijar/dreamerv3 2411f7d, debug_outer): 5 x 5
-    convolutions to depth x 1, 2, 3, 4, 4 channels, the first at stride 1 and the others at stride 2,
-    each through LayerNorm and SiLU; uint8 [..., S, S, 3] -> float [..., (S/16)^2 * 4 * depth]."""
-
-    depth: int = 16
-    dtype: jnp.dtype = jnp.float32
-    conv: str = "xla"  # conv2d's form
-
-    @nn.compact
-    def __call__(self, obs):
-        lead = obs.shape[:-3]
-        x = obs.reshape((-1,) + obs.shape[-3:]).astype(self.dtype) / 255.0 - 0.5
-        for i, mult in enumerate(DREAMERV3_MULTS):
-            x = Conv(self.depth * mult, 5, 1 if i == 0 else 2, use_bias=False, form=self.conv, dtype=self.dtype)(x)
-            x = nn.silu(nn.LayerNorm(dtype=self.dtype)(x))
-        return x.reshape(lead + (-1,)).astype(jnp.float32)
 
 
 class DreamerV3Decoder(nn.Module):

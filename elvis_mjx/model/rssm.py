@@ -21,7 +21,6 @@ from elvis_mjx.model.networks import (
     BlockGRU,
     Decoder,
     DreamerV3Decoder,
-    DreamerV3Encoder,
     Encoder,
     LayerNormGRU,
     TwoHot,
@@ -76,11 +75,10 @@ class WorldModel(nn.Module):
 
     def setup(self):
         c, dt = self.cfg, jnp.dtype(self.cfg.dtype)
+        self.encoder = Encoder(c.depth, dt, c.conv, c.cnn)
         if c.cnn == "dreamerv3":
-            self.encoder = DreamerV3Encoder(c.depth, dt, c.conv)
             self.decoder = DreamerV3Decoder(c.depth, c.image_size, c.deter, c.hidden, c.blocks, dt, c.conv)
         else:
-            self.encoder = Encoder(c.depth, dt, c.conv)
             self.decoder = Decoder(c.depth, c.image_size, dt, c.conv)
         if c.blocks > 1:
             self.core = BlockGRU(c.deter, c.hidden, c.blocks, dt)
