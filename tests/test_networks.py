@@ -20,6 +20,7 @@ from elvis_mjx.model.networks import (
     LayerNormGRU,
     TwoHot,
     UpConv,
+    make_norm,
 )
 
 
@@ -194,6 +195,27 @@ def test_dreamerv3_cnn_is_its_simple_cnn_written_out(conv):
     frame = jax.ShapeDtypeStruct((1, 64, 64, 3), jnp.uint8)
     big = jax.eval_shape(lambda o: Encoder(16, cnn="dreamerv3").init_with_output(jax.random.PRNGKey(0), o)[0], frame)
     assert big.shape == (1, 1024)
+
+
+def test_rms_norm_is_dreamerv3s_and_the_dreamerv3_agent_has_no_other():
+    """make_norm("rms") is DreamerV3's rms Norm: x * rsqrt(mean(x²) + 1e-4) * scale; --agent
+    dreamerv3 at size12m holds it in every layer (no LayerNorm parameters anywhere)."""
+    from elvis_mjx.agents.learner import configs, make_learner
+    from elvis_mjx.presets import make_config
+
+    x = 3.0 * jax.random.normal(jax.random.PRNGKey(0), (4, 7))
+    norm = make_norm("rms", jnp.float32)
+    scale = jax.random.normal(jax.random.PRNGKey(1), (7,))
+    got = norm.apply({"params": {"scale": scale}}, x)
+    want = np.asarray(x) / np.sqrt(np.mean(np.asarray(x) ** 2, -1, keepdims=True) + 1e-4) * np.asarray(scale)
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-5)
+    assert set(norm.init(jax.random.PRNGKey(0), x)["params"]) == {"scale"}  # no offset
+    wm, ac, _ = configs(make_config("default,size12m", agent="dreamerv3"), 1, 500, 64)
+    assert (wm.norm, ac.norm, wm.cnn) == ("rms", "rms", "dreamerv3")
+    params = jax.eval_shape(make_learner(wm, ac).init, jax.random.PRNGKey(0)).params
+    names = {k.key for path, _ in jax.tree_util.tree_flatten_with_path(params)[0] for k in path if hasattr(k, "key")}
+    assert any(n.startswith("RMSNorm") or n.endswith("_norm") for n in names)
+    assert not any(n.startswith("LayerNorm") for n in names), sorted(n for n in names if "Norm" in n)
 
 
 def _group_counts(fn, *args) -> list[int]:

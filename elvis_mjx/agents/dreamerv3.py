@@ -3,8 +3,8 @@ additions: one critic (no ensemble), a fixed λ (no UCB gate), acting with the a
 planner). Its own choices, from danijar/dreamerv3's configs.yaml: REINFORCE with entropy 3e-4 on
 returns scaled by max(1, P95 - P5), no per-step ρ^t weights, a slow critic at rate 0.02, discount
 1 - 1/333, the critic's extra loss on replayed states (repval 0.3, its gradient training the world
-model too), rewards and values two-hot in raw space (symexp_twohot), KL scales dyn 1.0 / rep 0.1
-(the dataclass defaults), and LaProp with adaptive gradient clipping 0.3, lr 4e-5, eps 1e-20 and
+model too), rewards and values two-hot in raw space (symexp_twohot), RMSNorm in every layer, KL
+scales dyn 1.0 / rep 0.1 (the dataclass defaults), and LaProp with adaptive gradient clipping 0.3, lr 4e-5, eps 1e-20 and
 1,000 warm-up updates for every part.
 """
 
@@ -28,6 +28,8 @@ DEFAULTS: dict = {
     "ac.repval": 0.3,
     "ac.repval_grad": True,
     "wm.two_hot": "raw",
+    "wm.norm": "rms",
+    "ac.norm": "rms",
     **{
         f"{part}.{k}": v
         for part in ("wm", "ac")

@@ -20,6 +20,7 @@ OPTIMIZERS = ("adam", "laprop")  # elvis_mjx.model.optim's
 CONV_FORMS = ("auto", "xla", "matmul")  # elvis_mjx.model.networks.conv2d's, and auto
 TWO_HOT_SPACES = ("symlog", "raw")  # elvis_mjx.model.networks.TwoHot's
 CNN_FORMS = ("strided", "dreamerv3")  # elvis_mjx.model.rssm.WorldModel's image encoder and decoder
+NORMS = ("layer", "rms")  # elvis_mjx.model.networks.make_norm's
 
 
 _CHECKS = [True]
@@ -39,6 +40,11 @@ def unchecked():
 def checking() -> bool:
     """Whether a config made now checks its values (not inside `unchecked`)."""
     return _CHECKS[-1]
+
+
+def _check_norm(section) -> None:
+    if section.norm not in NORMS:
+        raise ValueError(f"norm must be one of {', '.join(NORMS)}, got {section.norm!r}")
 
 
 def _check_optimiser(section) -> None:
@@ -143,6 +149,9 @@ class WorldModelConfig:
     dyn_scale: float = 1.0  # weight of the dynamics KL(sg(post) || prior) (reference 1.0; DreamerV3 0.5)
     rep_scale: float = 0.1  # weight of the representation KL(post || sg(prior))
     dtype: str = "float32"  # compute dtype: float32 | bfloat16 (params stay float32)
+    norm: str = "layer"
+    """the world model's layer norms: layer (LayerNorm) | rms (DreamerV3's RMSNorm, eps 1e-4); the
+    reference's GRU (blocks 1) keeps its LayerNorm"""
     conv: str = "auto"
     """how the encoder's and decoder's convolutions run: xla (XLA's convolution) | matmul (one matrix
     product over gathered patches: per-seed weights stay dense kernels where XLA's convolution becomes
@@ -169,6 +178,7 @@ class WorldModelConfig:
             raise ValueError(f"deter ({self.deter}) must be a multiple of blocks ({self.blocks})")
         if self.two_hot not in TWO_HOT_SPACES:
             raise ValueError(f"two_hot must be one of {', '.join(TWO_HOT_SPACES)}, got {self.two_hot!r}")
+        _check_norm(self)
         if self.cnn not in CNN_FORMS:
             raise ValueError(f"cnn must be one of {', '.join(CNN_FORMS)}, got {self.cnn!r}")
         if self.cnn == "dreamerv3" and (4 * self.depth) % self.blocks:
@@ -195,6 +205,7 @@ class ActorCriticConfig:
     critics: int = 5  # critic ensemble size E (num_q)
     hidden: int = 256  # actor and critic MLP width (the reference's mlp_dim)
     layers: int = 2  # actor and critic MLP depth
+    norm: str = "layer"  # the actor's and critics' layer norms: layer (LayerNorm) | rms (DreamerV3's RMSNorm)
     discount: float = 0.0
     """discount gamma (0 = from the episode length T as the reference: clip(1 - 5/T, 0.95, 0.995),
     0.99 for 500 agent steps)"""
@@ -238,6 +249,7 @@ class ActorCriticConfig:
         if not checking():
             return
         _check_optimiser(self)
+        _check_norm(self)
         if self.lambda_mode not in ("ucb", "fixed"):
             raise ValueError(f"lambda_mode must be 'ucb' or 'fixed', got {self.lambda_mode!r}")
         if self.lambda_schedule not in ("linear", "sigmoid"):

@@ -33,10 +33,11 @@ class Actor(nn.Module):
     min_std: float
     max_std: float
     dtype: jnp.dtype = jnp.float32
+    norm: str = "layer"  # networks.make_norm's kind
 
     @nn.compact
     def __call__(self, feat):
-        out = MLP(self.hidden, self.layers, 2 * self.action_size, self.dtype, out_scale=0.01)(feat)
+        out = MLP(self.hidden, self.layers, 2 * self.action_size, self.dtype, out_scale=0.01, norm=self.norm)(feat)
         mean, std = jnp.split(out, 2, -1)
         mean = jnp.tanh(mean)
         std = (self.max_std - self.min_std) * jax.nn.sigmoid(std + 2.0) + self.min_std
@@ -51,10 +52,12 @@ class Critics(nn.Module):
     layers: int
     num_bins: int
     dtype: jnp.dtype = jnp.float32
+    norm: str = "layer"  # networks.make_norm's kind
 
     @nn.compact
     def __call__(self, feat):
-        return ensemble(MLP, self.critics)(self.hidden, self.layers, self.num_bins, self.dtype, 0.0)(feat)
+        heads = ensemble(MLP, self.critics)(self.hidden, self.layers, self.num_bins, self.dtype, 0.0, self.norm)
+        return heads(feat)
 
 
 def bound(x):
@@ -118,8 +121,8 @@ def make_nets(wm_cfg: WorldModelConfig, ac_cfg: ActorCriticConfig) -> Nets:
     dt = jnp.dtype(wm_cfg.dtype)
     return Nets(
         wm=WorldModel(wm_cfg),
-        actor=Actor(wm_cfg.action_size, ac_cfg.hidden, ac_cfg.layers, ac_cfg.min_std, ac_cfg.max_std, dt),
-        critics=Critics(ac_cfg.critics, ac_cfg.hidden, ac_cfg.layers, wm_cfg.num_bins, dt),
+        actor=Actor(wm_cfg.action_size, ac_cfg.hidden, ac_cfg.layers, ac_cfg.min_std, ac_cfg.max_std, dt, ac_cfg.norm),
+        critics=Critics(ac_cfg.critics, ac_cfg.hidden, ac_cfg.layers, wm_cfg.num_bins, dt, ac_cfg.norm),
         two_hot=TwoHot(wm_cfg.num_bins, wm_cfg.bin_limit, wm_cfg.two_hot),
         wm_cfg=wm_cfg,
         ac_cfg=ac_cfg,

@@ -65,21 +65,30 @@ class TwoHot:
         return -jnp.sum(jax.lax.stop_gradient(self.target(x)) * logp, -1)
 
 
+def make_norm(kind: str, dtype, name: str | None = None) -> nn.Module:
+    """The normalisation of a layer: "layer" (flax's LayerNorm, eps 1e-6) or "rms" (DreamerV3's
+    RMSNorm: x / sqrt(mean(x²) + 1e-4) times a scale, no offset)."""
+    if kind == "rms":
+        return nn.RMSNorm(epsilon=1e-4, dtype=dtype, name=name)
+    return nn.LayerNorm(dtype=dtype, name=name)
+
+
 class MLP(nn.Module):
-    """`layers` x (Dense -> LayerNorm -> SiLU), then an optional output Dense."""
+    """`layers` x (Dense -> norm -> SiLU), then an optional output Dense."""
 
     hidden: int
     layers: int
     out: int | None = None
     dtype: jnp.dtype = jnp.float32
     out_scale: float = 1.0  # 0.0 initialises the output layer at zero (DreamerV3 heads)
+    norm: str = "layer"  # make_norm's kind
 
     @nn.compact
     def __call__(self, x):
         x = x.astype(self.dtype)
         for _ in range(self.layers):
             x = nn.Dense(self.hidden, dtype=self.dtype, use_bias=False)(x)
-            x = nn.LayerNorm(dtype=self.dtype)(x)
+            x = make_norm(self.norm, self.dtype)(x)
             x = nn.silu(x)
         if self.out is not None:
             init = (
@@ -160,12 +169,13 @@ ENCODER_LAYERS = {
 
 class Encoder(nn.Module):
     """uint8 [..., S, S, 3] -> float [..., (S/16)^2 x the last layer's channels]: the convolutions of
-    ENCODER_LAYERS[cnn], each through LayerNorm and SiLU (strided: 8 x depth channels; dreamerv3: 4 x)."""
+    ENCODER_LAYERS[cnn], each through a norm and SiLU (strided: 8 x depth channels; dreamerv3: 4 x)."""
 
     depth: int = 32
     dtype: jnp.dtype = jnp.float32
     conv: str = "xla"  # conv2d's form
     cnn: str = "strided"
+    norm: str = "layer"  # make_norm's kind
 
     @nn.compact
     def __call__(self, obs):
@@ -173,10 +183,10 @@ class Encoder(nn.Module):
         x = obs.reshape((-1,) + obs.shape[-3:]).astype(self.dtype) / 255.0 - 0.5
         for i, (mult, k, stride) in enumerate(ENCODER_LAYERS[self.cnn]):
             # Named as flax names nn.Conv layers: the parameters of the nn.Conv encoder.
-            x = Conv(self.depth * mult, k, stride, use_bias=False, form=self.conv, dtype=self.dtype, name=f"Conv_{i}")(
-                x
+            conv = Conv(
+                self.depth * mult, k, stride, use_bias=False, form=self.conv, dtype=self.dtype, name=f"Conv_{i}"
             )
-            x = nn.LayerNorm(dtype=self.dtype)(x)
+            x = make_norm(self.norm, self.dtype)(conv(x))
             x = nn.silu(x)
         return x.reshape(lead + (-1,)).astype(jnp.float32)
 
@@ -223,6 +233,7 @@ class Decoder(nn.Module):
     image_size: int = 64
     dtype: jnp.dtype = jnp.float32
     conv: str = "xla"  # conv2d's form
+    norm: str = "layer"  # make_norm's kind
 
     @nn.compact
     def __call__(self, feat):
@@ -236,7 +247,7 @@ class Decoder(nn.Module):
         # are those of the transposed-convolution decoder.
         for i, mult in enumerate((4, 2, 1)):
             x = UpConv(self.depth * mult, dtype=self.dtype, conv=self.conv, name=f"ConvTranspose_{i}")(x)
-            x = nn.LayerNorm(dtype=self.dtype)(x)
+            x = make_norm(self.norm, self.dtype)(x)
             x = nn.silu(x)
         x = UpConv(3, use_bias=True, dtype=self.dtype, conv=self.conv, name="ConvTranspose_3")(x)
         return x.reshape(lead + x.shape[1:]).astype(jnp.float32)
@@ -258,21 +269,22 @@ class DreamerV3Decoder(nn.Module):
     blocks: int = 8
     dtype: jnp.dtype = jnp.float32
     conv: str = "xla"  # conv2d's form
+    norm: str = "layer"  # make_norm's kind
 
     @nn.compact
     def __call__(self, feat):
-        lead, dt = feat.shape[:-1], self.dtype
+        lead, dt, norm = feat.shape[:-1], self.dtype, self.norm
         f = feat.reshape(-1, feat.shape[-1]).astype(dt)
         base, top, g = self.image_size // 16, self.depth * DREAMERV3_MULTS[-1], self.blocks
         units = base * base * top
         x0 = BlockLinear(units, g, dt)(f[:, : self.deter])
         x0 = x0.reshape(-1, g, base, base, top // g).transpose(0, 2, 3, 1, 4).reshape(-1, base, base, top)
-        x1 = nn.silu(nn.LayerNorm(dtype=dt)(nn.Dense(2 * self.hidden, dtype=dt)(f[:, self.deter :])))
+        x1 = nn.silu(make_norm(norm, dt)(nn.Dense(2 * self.hidden, dtype=dt)(f[:, self.deter :])))
         x1 = nn.Dense(units, dtype=dt)(x1).reshape(-1, base, base, top)
-        x = nn.silu(nn.LayerNorm(dtype=dt)(x0 + x1))
+        x = nn.silu(make_norm(norm, dt)(x0 + x1))
         for mult in reversed(DREAMERV3_MULTS[:-1]):
             x = UpConv(self.depth * mult, kernel=5, dtype=dt, conv=self.conv)(x)
-            x = nn.silu(nn.LayerNorm(dtype=dt)(x))
+            x = nn.silu(make_norm(norm, dt)(x))
         x = Conv(3, 5, 1, use_bias=True, form=self.conv, dtype=dt)(x)
         return (jax.nn.sigmoid(x.astype(jnp.float32)) - 0.5).reshape(lead + x.shape[1:])
 
@@ -338,6 +350,7 @@ class BlockGRU(nn.Module):
     hidden: int
     blocks: int
     dtype: jnp.dtype = jnp.float32
+    norm: str = "layer"  # make_norm's kind
 
     @nn.compact
     def __call__(self, h, stoch, action):
@@ -345,7 +358,7 @@ class BlockGRU(nn.Module):
 
         def dense(x, name):
             x = nn.Dense(self.hidden, dtype=dt, use_bias=False, name=name)(x.astype(dt))
-            return nn.silu(nn.LayerNorm(dtype=dt, name=name + "_norm")(x))
+            return nn.silu(make_norm(self.norm, dt, name + "_norm")(x))
 
         shared = jnp.concatenate([dense(h, "in_deter"), dense(stoch, "in_stoch"), dense(action, "in_action")], -1)
         x = jnp.concatenate(
@@ -356,6 +369,6 @@ class BlockGRU(nn.Module):
             -1,
         )
         x = BlockLinear(self.size, g, dt, name="hidden")(x.reshape(lead + (-1,)))
-        x = nn.silu(nn.LayerNorm(dtype=dt, name="hidden_norm")(x))
+        x = nn.silu(make_norm(self.norm, dt, "hidden_norm")(x))
         parts = BlockLinear(3 * self.size, g, dt, name="gates")(x).astype(jnp.float32)
         return _gru_gates(*_gates_by_block(parts, g, self.size), h)

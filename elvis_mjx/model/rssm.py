@@ -75,20 +75,20 @@ class WorldModel(nn.Module):
 
     def setup(self):
         c, dt = self.cfg, jnp.dtype(self.cfg.dtype)
-        self.encoder = Encoder(c.depth, dt, c.conv, c.cnn)
+        self.encoder = Encoder(c.depth, dt, c.conv, c.cnn, c.norm)
         if c.cnn == "dreamerv3":
-            self.decoder = DreamerV3Decoder(c.depth, c.image_size, c.deter, c.hidden, c.blocks, dt, c.conv)
+            self.decoder = DreamerV3Decoder(c.depth, c.image_size, c.deter, c.hidden, c.blocks, dt, c.conv, c.norm)
         else:
-            self.decoder = Decoder(c.depth, c.image_size, dt, c.conv)
+            self.decoder = Decoder(c.depth, c.image_size, dt, c.conv, c.norm)
         if c.blocks > 1:
-            self.core = BlockGRU(c.deter, c.hidden, c.blocks, dt)
-        else:
-            self.img_in = MLP(c.hidden, 1, dtype=dt)
+            self.core = BlockGRU(c.deter, c.hidden, c.blocks, dt, c.norm)
+        else:  # the reference's GRU keeps its LayerNorm
+            self.img_in = MLP(c.hidden, 1, dtype=dt, norm=c.norm)
             self.gru = LayerNormGRU(c.deter, dt)
-        self.prior_net = MLP(c.hidden, c.prior_layers, c.stoch * c.classes, dtype=dt)
-        self.post_net = MLP(c.hidden, 1, c.stoch * c.classes, dtype=dt)
-        self.reward_net = MLP(c.hidden, 1, c.num_bins, dtype=dt, out_scale=0.0)
-        self.cont_net = MLP(c.hidden, 1, 1, dtype=dt)
+        self.prior_net = MLP(c.hidden, c.prior_layers, c.stoch * c.classes, dtype=dt, norm=c.norm)
+        self.post_net = MLP(c.hidden, 1, c.stoch * c.classes, dtype=dt, norm=c.norm)
+        self.reward_net = MLP(c.hidden, 1, c.num_bins, dtype=dt, out_scale=0.0, norm=c.norm)
+        self.cont_net = MLP(c.hidden, 1, 1, dtype=dt, norm=c.norm)
 
     def embed(self, obs):
         return self.encoder(obs)
