@@ -63,8 +63,8 @@ class Config:
     sweep: str = ""
     """settings swept in one compiled program, each value a run of its own on the seeds' vmapped axis
     (`ac.entropy=0.3,3e-4`; several settings, separated by spaces, run every combination; each
-    with --seeds runs): each point's config.json and metrics in LOGDIR/SETTING=VALUE/; only numbers
-    that the jitted program computes with (elvis_mjx.config.SWEEPABLE), not shapes or switches"""
+    point runs --seeds seeds): each point's config.json and metrics in LOGDIR/SETTING=VALUE/; only
+    numbers that the jitted program computes with (elvis_mjx.config.SWEEPABLE), not shapes or switches"""
     logdir: str = ""
     """output folder (config, metrics, checkpoints, videos, rollouts); empty = a new one per run,
     runs/TASK-AGENT-PRESET-YYYYmmdd-HHMMSS"""
