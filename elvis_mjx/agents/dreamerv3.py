@@ -4,8 +4,8 @@ planner). Its own choices, from danijar/dreamerv3's configs.yaml: REINFORCE with
 returns scaled by max(1, P95 - P5), no per-step ρ^t weights, a slow critic at rate 0.02, discount
 1 - 1/333, the critic's extra loss on replayed states (repval 0.3, its gradient training the world
 model too), rewards and values two-hot in raw space (symexp_twohot), RMSNorm in every layer, KL
-scales dyn 1.0 / rep 0.1 (the dataclass defaults), and LaProp with adaptive gradient clipping 0.3, lr 4e-5, eps 1e-20 and
-1,000 warm-up updates for every part.
+scales dyn 1.0 / rep 0.1 (the dataclass defaults), and LaProp with adaptive gradient clipping 0.3,
+lr 4e-5, eps 1e-20 and 1,000 warm-up updates for every part.
 """
 
 from __future__ import annotations
