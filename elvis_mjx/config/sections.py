@@ -155,7 +155,7 @@ class WorldModelConfig:
     conv: str = "auto"
     """how the encoder's and decoder's convolutions run: xla (XLA's convolution) | matmul (one matrix
     product over gathered patches: per-seed weights stay dense kernels where XLA's convolution becomes
-    a grouped one) | auto (matmul in a multi-seed run, xla in a lone one)"""
+    a grouped one) | auto (matmul where runs are vmapped: --seeds, --sweep; xla in a lone one)"""
     unroll: int = 1
     """time steps per loop iteration in the world model's scans (filtering, imagination, the actor's
     proposals): the same numbers with fewer, larger loop bodies (a GPU latency lever)"""
