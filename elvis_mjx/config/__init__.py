@@ -133,7 +133,7 @@ class Config:
             raise ValueError("--sweep names a setting twice")
         for point in self.points():
             try:
-                self.replace(sweep="").set(point)
+                self.point(point)
             except ValueError as err:
                 raise ValueError(f"--sweep {point_name(point)}: {err}") from None
 
