@@ -230,8 +230,9 @@ def configs(cfg: Config, action_size: int, episode_length: int, image_size: int 
     """The run's world-model, actor-critic and planner sections, completed from the task (its action
     size, its image size where given; the discount from its episode length when the config leaves it at 0;
     the convolutions' form from the seed count when the config leaves it at auto)."""
-    conv = cfg.wm.conv if cfg.wm.conv != "auto" else ("matmul" if cfg.runs > 1 else "xla")
-    wm = dataclasses.replace(cfg.wm, action_size=action_size, image_size=image_size or cfg.wm.image_size, conv=conv)
+    wm = dataclasses.replace(
+        cfg.wm, action_size=action_size, image_size=image_size or cfg.wm.image_size, conv=cfg.conv_form
+    )
     return wm, cfg.ac.for_episodes(episode_length), cfg.planner
 
 

@@ -20,8 +20,7 @@ def make(cfg, task, build: Callable) -> Agent:
     (Config.run_values)."""
     import jax.numpy as jnp
 
-    if cfg.wm.conv == "auto":  # its runs are vmapped: as the learner's configs() picks for seeds > 1
-        cfg = cfg.set({"wm.conv": "matmul"})
+    cfg = cfg.set({"wm.conv": cfg.conv_form})  # the program's form: each point alone would be a lone run
     first = cfg.points()[0]
     base = build(cfg.point(first), task)
 

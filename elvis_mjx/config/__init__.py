@@ -164,6 +164,12 @@ class Config:
 
     # -- derived
     @property
+    def conv_form(self) -> str:
+        """wm.conv with auto decided: matmul where runs are vmapped (--seeds, --sweep), where XLA's
+        convolutions would become grouped ones; xla in a lone run."""
+        return self.wm.conv if self.wm.conv != "auto" else ("matmul" if self.runs > 1 else "xla")
+
+    @property
     def replay_ratio(self) -> float:
         """Replayed sequence steps per agent env step."""
         return self.train.replay_ratio(self.num_envs)
